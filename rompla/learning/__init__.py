@@ -1,0 +1,1 @@
+"""Model learning: LWPR and the forward model built on it."""

@@ -1,0 +1,504 @@
+"""The plant interface: the only way learners and planners touch the "real" system.
+
+A plant has a state vector with named, possibly periodic dimensions, a bounded action, a control
+period ``dt``, a valid region (e.g. the cart-pole's rail), seeded process noise, a single ``step``
+and a batched, noise-free ``rollout``.  :class:`MujocoPlant` wraps any MJCF model whose state is
+read from named scalar joints; the cart-pole is one instance of it.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+from rompla.utils import as_rng, check_finite, wrap_angles
+
+__all__ = [
+    "MujocoPlant",
+    "Plant",
+    "PlantBase",
+    "ProcessNoise",
+    "StateVariable",
+]
+
+
+@dataclass(frozen=True)
+class ProcessNoise:
+    """Seeded process noise, off by default.
+
+    Attributes:
+        force_std: standard deviation of a Gaussian disturbance added, every control period, to
+            the generalised force of each actuated degree of freedom, in the actuator's force
+            units (N for the cart-pole).  It is not limited by the actuator range: it is the
+            environment pushing, not the controller.
+        state_std: standard deviation of Gaussian noise added to the state after each control
+            period (a scalar or one value per state dimension), in state units.
+    """
+
+    force_std: float = 0.0
+    state_std: float | tuple[float, ...] = 0.0
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.force_std) or self.force_std < 0:
+            raise ValueError(f"force_std must be a finite number >= 0, got {self.force_std!r}")
+        std = np.atleast_1d(np.asarray(self.state_std, dtype=float))
+        if not np.all(np.isfinite(std)) or np.any(std < 0):
+            raise ValueError(f"state_std must be finite and >= 0, got {self.state_std!r}")
+
+    @property
+    def is_zero(self) -> bool:
+        return self.force_std == 0 and not np.any(np.asarray(self.state_std))
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """What every learner, planner and controller may know about a system.
+
+    Attributes:
+        state_names: names of the state dimensions, in state-vector order.
+        periodic: bool array of shape (nx,), True for angles kept in [-pi, pi).
+        state_low, state_high: arrays of shape (nx,), the valid region (``±inf`` where unbounded).
+        action_names: names of the action dimensions.
+        action_low, action_high: arrays of shape (nu,), the action bounds.
+        dt: control period in seconds (one ``step``).
+    """
+
+    state_names: tuple[str, ...]
+    action_names: tuple[str, ...]
+    periodic: np.ndarray
+    state_low: np.ndarray
+    state_high: np.ndarray
+    action_low: np.ndarray
+    action_high: np.ndarray
+    dt: float
+
+    @property
+    def state_dim(self) -> int: ...
+
+    @property
+    def action_dim(self) -> int: ...
+
+    @property
+    def state(self) -> np.ndarray: ...
+
+    def reset(self, state: np.ndarray | None = None, *, seed: int | None = None) -> np.ndarray: ...
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, bool]: ...
+
+    def rollout(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def is_valid(self, states: np.ndarray) -> np.ndarray: ...
+
+
+class PlantBase:
+    """Input checking, noise and validity shared by concrete plants.
+
+    Subclasses set the attributes of :class:`Plant` and implement ``_set_state``,
+    ``_get_state``, ``_advance(action, disturbance)`` and ``_default_state``; ``rollout`` defaults
+    to a loop over ``_advance`` and may be overridden by a batched one.
+    """
+
+    state_names: tuple[str, ...]
+    action_names: tuple[str, ...]
+    periodic: np.ndarray
+    state_low: np.ndarray
+    state_high: np.ndarray
+    action_low: np.ndarray
+    action_high: np.ndarray
+    dt: float
+
+    def _init_noise(
+        self, noise: ProcessNoise | None, rng: np.random.Generator | int | None
+    ) -> None:
+        self.noise = noise if noise is not None else ProcessNoise()
+        std = np.broadcast_to(np.asarray(self.noise.state_std, dtype=float), (self.state_dim,))
+        self._state_std = std.copy()
+        self._rng = as_rng(rng)
+
+    @property
+    def state_dim(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def action_dim(self) -> int:
+        return len(self.action_names)
+
+    @property
+    def state(self) -> np.ndarray:
+        """The current state, shape (nx,)."""
+        return self._get_state()
+
+    def index(self, name: str) -> int:
+        """Index of the state dimension called ``name``."""
+        try:
+            return self.state_names.index(name)
+        except ValueError:
+            raise ValueError(f"no state called {name!r}; states are {self.state_names}") from None
+
+    # -- checks ---------------------------------------------------------------------------
+    def check_states(self, states: np.ndarray, *, what: str = "state") -> np.ndarray:
+        """Return ``states`` as a float array of shape (..., nx); raise on bad shape or NaN."""
+        states = np.asarray(states, dtype=float)
+        if states.ndim == 0 or states.shape[-1] != self.state_dim:
+            raise ValueError(
+                f"{what} must have trailing dimension {self.state_dim} {self.state_names}, "
+                f"got shape {states.shape}"
+            )
+        check_finite(states, what)
+        return states
+
+    def check_actions(self, actions: np.ndarray, *, what: str = "action") -> np.ndarray:
+        """Return ``actions`` as a float array of shape (..., nu); raise on bad shape or NaN."""
+        actions = np.asarray(actions, dtype=float)
+        if actions.ndim == 0 and self.action_dim == 1:
+            actions = actions.reshape(1)
+        if actions.ndim == 0 or actions.shape[-1] != self.action_dim:
+            raise ValueError(
+                f"{what} must have trailing dimension {self.action_dim} {self.action_names}, "
+                f"got shape {actions.shape}"
+            )
+        check_finite(actions, what)
+        return actions
+
+    def clip_actions(self, actions: np.ndarray) -> np.ndarray:
+        """Actions limited to the actuator bounds, as the actuator itself would."""
+        return np.clip(actions, self.action_low, self.action_high)
+
+    def is_valid(self, states: np.ndarray) -> np.ndarray:
+        """Whether states lie in the valid region; shape (...,) for states of shape (..., nx)."""
+        states = np.asarray(states, dtype=float)
+        return np.all((states >= self.state_low) & (states <= self.state_high), axis=-1)
+
+    def wrap(self, states: np.ndarray) -> np.ndarray:
+        """States with their periodic dimensions wrapped into [-pi, pi)."""
+        return wrap_angles(states, self.periodic)
+
+    # -- interface --------------------------------------------------------------------------
+    def reset(self, state: np.ndarray | None = None, *, seed: int | None = None) -> np.ndarray:
+        """Put the plant in ``state`` (default: the model's initial state) and return it.
+
+        Args:
+            state: shape (nx,); must lie in the valid region.
+            seed: reseeds the process-noise generator when given.
+
+        Raises:
+            ValueError: wrong shape, non-finite, or outside ``[state_low, state_high]``.
+        """
+        if seed is not None:
+            self._rng = as_rng(seed)
+        if state is None:
+            state = self._default_state()
+        state = self.wrap(self.check_states(state))
+        if state.ndim != 1:
+            raise ValueError(
+                f"reset takes one state of shape ({self.state_dim},), got {state.shape}"
+            )
+        if not self.is_valid(state):
+            bad = [
+                f"{n}={v:g} not in [{lo:g}, {hi:g}]"
+                for n, v, lo, hi in zip(self.state_names, state, self.state_low, self.state_high)
+                if not lo <= v <= hi
+            ]
+            raise ValueError(f"state outside the model's valid region: {', '.join(bad)}")
+        self._set_state(state)
+        return self._get_state()
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Apply ``action`` (clipped to the bounds) for one control period ``dt``.
+
+        Args:
+            action: shape (nu,).
+
+        Returns:
+            ``(state, valid)``: the next state, shape (nx,), and whether it is in the valid
+            region (False once the cart-pole touches the end of its rail).
+        """
+        action = self.check_actions(action)
+        if action.ndim != 1:
+            raise ValueError(
+                f"step takes one action of shape ({self.action_dim},), got {action.shape}"
+            )
+        disturbance = (
+            self._rng.normal(0.0, self.noise.force_std, self.action_dim)
+            if self.noise.force_std > 0
+            else None
+        )
+        self._advance(self.clip_actions(action), disturbance)
+        if np.any(self._state_std > 0):
+            noisy = self._get_state() + self._rng.normal(0.0, 1.0, self.state_dim) * self._state_std
+            self._set_state(self.wrap(np.clip(noisy, self.state_low, self.state_high)))
+        state = self._get_state()
+        return state, bool(self.is_valid(state))
+
+    def rollout(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Noise-free open-loop rollouts from many start states.
+
+        Args:
+            states: start states, shape (N, nx) or (nx,).
+            actions: action sequences, shape (N, T, nu) or (T, nu) (shared by all starts).
+
+        Returns:
+            ``(trajectories, valid)`` of shapes (N, T+1, nx) and (N, T+1); ``valid[i, t]`` is
+            False from the first invalid state of rollout ``i`` on.
+        """
+        starts, controls = self._check_rollout_args(states, actions)
+        trajectories = self._rollout(starts, self.clip_actions(controls))
+        valid = np.logical_and.accumulate(self.is_valid(trajectories), axis=1)
+        return trajectories, valid
+
+    def _check_rollout_args(
+        self, states: np.ndarray, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        starts = np.atleast_2d(self.check_states(states, what="rollout states"))
+        controls = self.check_actions(actions, what="rollout actions")
+        if controls.ndim == 2:
+            controls = np.broadcast_to(controls, (starts.shape[0], *controls.shape))
+        if starts.ndim != 2 or controls.ndim != 3 or controls.shape[0] != starts.shape[0]:
+            raise ValueError(
+                f"rollout expects states (N, {self.state_dim}) and actions (N, T, "
+                f"{self.action_dim}) or (T, {self.action_dim}); got {starts.shape} and "
+                f"{np.shape(actions)}"
+            )
+        return starts, controls
+
+    def _rollout(self, starts: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        saved, saved_rng, saved_noise = self._get_state(), self._rng, self.noise
+        self.noise = ProcessNoise()
+        out = np.empty((starts.shape[0], controls.shape[1] + 1, self.state_dim))
+        try:
+            for i, (start, seq) in enumerate(zip(starts, controls)):
+                self._set_state(self.wrap(start))
+                out[i, 0] = self._get_state()
+                for t, action in enumerate(seq):
+                    self._advance(action, None)
+                    out[i, t + 1] = self._get_state()
+        finally:
+            self.noise, self._rng = saved_noise, saved_rng
+            self._set_state(saved)
+        return out
+
+    # -- for subclasses -----------------------------------------------------------------------
+    def _default_state(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _get_state(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _set_state(self, state: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _advance(self, action: np.ndarray, disturbance: np.ndarray | None) -> None:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class StateVariable:
+    """One state dimension of a :class:`MujocoPlant`: a scalar joint's position or velocity."""
+
+    name: str
+    joint: str
+    kind: str  # "pos" or "vel"
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("pos", "vel"):
+            raise ValueError(f"StateVariable.kind must be 'pos' or 'vel', got {self.kind!r}")
+
+
+_HINGE, _SLIDE = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
+_SCALAR_JOINTS = (_HINGE, _SLIDE)
+_JOINT_TRANSMISSIONS = (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPARENT))
+_FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+def _load_model(model: str | os.PathLike | mujoco.MjModel) -> mujoco.MjModel:
+    if isinstance(model, mujoco.MjModel):
+        return model
+    path = Path(model)
+    if not path.is_file():
+        raise FileNotFoundError(f"MJCF model file not found: {path}")
+    try:
+        return mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as err:  # mujoco reports XML and schema errors as ValueError
+        raise ValueError(f"malformed MJCF model {path}: {err}") from err
+
+
+class MujocoPlant(PlantBase):
+    """Any MJCF model as a :class:`Plant`, its state read from named scalar joints.
+
+    Limits come from the model: action bounds from ``actuator_ctrlrange``, the valid region from
+    limited joints' ``jnt_range``; unlimited hinges are periodic.  The control period is
+    ``frame_skip`` physics steps; ``frame_skip`` defaults to the model's custom numeric
+    ``rompla_frame_skip`` (or 1).
+
+    Args:
+        model: path of an MJCF file, or an ``MjModel``.
+        state: the state variables, in order; default: for each scalar joint its position, then
+            for each its velocity, named ``<joint>`` and ``<joint>_dot``.
+        frame_skip: physics steps per control period.
+        noise: process noise (off by default).
+        rng: seed or generator for the noise.
+        nthread: threads for batched rollouts (default: the machine's cores).
+
+    Raises:
+        FileNotFoundError: the model file does not exist.
+        ValueError: malformed MJCF, a joint that is missing or not scalar, no actuator, or an
+            actuator without a control range.
+    """
+
+    def __init__(
+        self,
+        model: str | os.PathLike | mujoco.MjModel,
+        *,
+        state: Sequence[StateVariable] | None = None,
+        frame_skip: int | None = None,
+        noise: ProcessNoise | None = None,
+        rng: np.random.Generator | int | None = None,
+        nthread: int | None = None,
+    ) -> None:
+        self.model = _load_model(model)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        if m.nu == 0:
+            raise ValueError("MJCF model has no actuator: a plant needs at least one action")
+        if not np.all(m.actuator_ctrllimited):
+            raise ValueError("every actuator needs a ctrlrange: the plant's action bounds")
+        self.frame_skip = self._frame_skip(frame_skip)
+        self.dt = float(m.opt.timestep * self.frame_skip)
+        self.variables = tuple(state) if state is not None else self._default_variables()
+        self._address = np.array([self._qpos_or_qvel_address(v) for v in self.variables])
+        self._is_pos = np.array([v.kind == "pos" for v in self.variables])
+        self.state_names = tuple(v.name for v in self.variables)
+        self.periodic, self.state_low, self.state_high = self._state_region()
+        self.action_names = tuple(
+            mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i) or f"u{i}" for i in range(m.nu)
+        )
+        self.action_low = m.actuator_ctrlrange[:, 0].copy()
+        self.action_high = m.actuator_ctrlrange[:, 1].copy()
+        self._actuated_dofs = self._actuated_dof_moments()
+        self._nthread = nthread or os.cpu_count() or 1
+        self._rollout_data = [mujoco.MjData(m) for _ in range(self._nthread)]
+        self._init_noise(noise, rng)
+        mujoco.mj_resetData(m, self.data)
+        mujoco.mj_forward(m, self.data)
+
+    # -- construction helpers ------------------------------------------------------------------
+    def _frame_skip(self, frame_skip: int | None) -> int:
+        if frame_skip is None:
+            try:
+                frame_skip = int(self.model.numeric("rompla_frame_skip").data[0])
+            except KeyError:
+                frame_skip = 1
+        if int(frame_skip) != frame_skip or frame_skip < 1:
+            raise ValueError(f"frame_skip must be a positive integer, got {frame_skip!r}")
+        return int(frame_skip)
+
+    def _scalar_joints(self) -> list[int]:
+        return [j for j in range(self.model.njnt) if int(self.model.jnt_type[j]) in _SCALAR_JOINTS]
+
+    def _default_variables(self) -> tuple[StateVariable, ...]:
+        names = [
+            mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)
+            for j in self._scalar_joints()
+        ]
+        if None in names:
+            raise ValueError("every scalar joint must be named to build the default state")
+        return tuple(StateVariable(n, n, "pos") for n in names) + tuple(
+            StateVariable(f"{n}_dot", n, "vel") for n in names
+        )
+
+    def _joint_id(self, joint: str) -> int:
+        jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, joint)
+        if jid < 0:
+            raise ValueError(f"MJCF model has no joint named {joint!r}")
+        if int(self.model.jnt_type[jid]) not in _SCALAR_JOINTS:
+            raise ValueError(
+                f"joint {joint!r} is not a hinge or slide joint; only those are states"
+            )
+        return jid
+
+    def _qpos_or_qvel_address(self, var: StateVariable) -> int:
+        jid = self._joint_id(var.joint)
+        return int(self.model.jnt_qposadr[jid] if var.kind == "pos" else self.model.jnt_dofadr[jid])
+
+    def _state_region(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        m, n = self.model, len(self.variables)
+        periodic, low, high = np.zeros(n, bool), np.full(n, -np.inf), np.full(n, np.inf)
+        for i, var in enumerate(self.variables):
+            if var.kind != "pos":
+                continue
+            jid = self._joint_id(var.joint)
+            if m.jnt_limited[jid]:
+                low[i], high[i] = m.jnt_range[jid]
+            elif int(m.jnt_type[jid]) == _HINGE:
+                periodic[i], low[i], high[i] = True, -np.pi, np.pi
+        return periodic, low, high
+
+    def _actuated_dof_moments(self) -> np.ndarray:
+        """(nu, nv) map from actuator-space disturbance to generalised force (joint actuators)."""
+        m = self.model
+        moment = np.zeros((m.nu, m.nv))
+        for a in range(m.nu):
+            if int(m.actuator_trntype[a]) not in _JOINT_TRANSMISSIONS:
+                raise ValueError("force noise needs joint-transmission actuators")
+            moment[a, m.jnt_dofadr[m.actuator_trnid[a, 0]]] = m.actuator_gear[a, 0]
+        return moment
+
+    # -- state access ----------------------------------------------------------------------------
+    def _default_state(self) -> np.ndarray:
+        data = mujoco.MjData(self.model)
+        return self._extract(data.qpos, data.qvel)
+
+    def _extract(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """State vectors from qpos (..., nq) and qvel (..., nv)."""
+        out = np.empty((*qpos.shape[:-1], self.state_dim))
+        out[..., self._is_pos] = qpos[..., self._address[self._is_pos]]
+        out[..., ~self._is_pos] = qvel[..., self._address[~self._is_pos]]
+        return self.wrap(out)
+
+    def _get_state(self) -> np.ndarray:
+        return self._extract(self.data.qpos, self.data.qvel)
+
+    def _set_state(self, state: np.ndarray) -> None:
+        self.data.qpos[self._address[self._is_pos]] = state[self._is_pos]
+        self.data.qvel[self._address[~self._is_pos]] = state[~self._is_pos]
+        self.data.qacc_warmstart[:] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    def _advance(self, action: np.ndarray, disturbance: np.ndarray | None) -> None:
+        self.data.ctrl[:] = action
+        self.data.qfrc_applied[:] = (
+            0.0 if disturbance is None else disturbance @ self._actuated_dofs
+        )
+        for _ in range(self.frame_skip):
+            mujoco.mj_step(self.model, self.data)
+        self.data.qfrc_applied[:] = 0.0
+
+    def _full_state(self, start: np.ndarray) -> np.ndarray:
+        """Full-physics state vector (time, qpos, qvel, act...) for a rollout from ``start``."""
+        data = self._rollout_data[0]
+        mujoco.mj_resetData(self.model, data)
+        data.qpos[self._address[self._is_pos]] = start[self._is_pos]
+        data.qvel[self._address[~self._is_pos]] = start[~self._is_pos]
+        full = np.empty(mujoco.mj_stateSize(self.model, _FULL))
+        mujoco.mj_getState(self.model, data, full, _FULL)
+        return full
+
+    def _rollout(self, starts: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        m = self.model
+        wrapped = self.wrap(starts)
+        initial = np.stack([self._full_state(s) for s in wrapped])
+        physics_controls = np.repeat(controls, self.frame_skip, axis=1)
+        full, _ = mj_rollout.rollout(m, self._rollout_data, initial, physics_controls)
+        full = full[:, self.frame_skip - 1 :: self.frame_skip]
+        qpos, qvel = full[..., 1 : 1 + m.nq], full[..., 1 + m.nq : 1 + m.nq + m.nv]
+        out = np.empty((starts.shape[0], controls.shape[1] + 1, self.state_dim))
+        out[:, 0] = self.wrap(starts)
+        out[:, 1:] = self._extract(qpos, qvel)
+        return out

@@ -1,0 +1,127 @@
+"""Built-in tasks: ``rompla.make(name)`` returns a fresh plant and its task."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from rompla.mountain_car import MountainCarPlant
+from rompla.plant import MujocoPlant, Plant, ProcessNoise, StateVariable
+from rompla.task import Task
+
+__all__ = ["TASKS", "cartpole_plant", "make", "model_path", "register"]
+
+_Factory = Callable[..., tuple[Plant, Task]]
+TASKS: dict[str, _Factory] = {}
+
+
+def register(name: str) -> Callable[[_Factory], _Factory]:
+    """Decorator adding a ``(noise=, rng=) -> (plant, task)`` factory to :data:`TASKS`."""
+
+    def add(factory: _Factory) -> _Factory:
+        TASKS[name] = factory
+        return factory
+
+    return add
+
+
+def model_path(name: str) -> Path:
+    """Path of a model shipped with rompla, e.g. ``model_path("cartpole.xml")``.
+
+    Installed wheels carry ``models/`` inside the package; a source checkout has it at the top.
+    """
+    candidates = [
+        Path(str(resources.files("rompla") / "models" / name)),
+        Path(__file__).resolve().parent.parent / "models" / name,
+    ]
+    for path in candidates:
+        if path.is_file():
+            return path
+    raise FileNotFoundError(f"model {name!r} not found; looked in {[str(c) for c in candidates]}")
+
+
+CARTPOLE_STATE = (
+    StateVariable("theta", "hinge", "pos"),
+    StateVariable("theta_dot", "hinge", "vel"),
+    StateVariable("x_dot", "slider", "vel"),
+    StateVariable("x", "slider", "pos"),
+)
+
+
+def cartpole_plant(
+    *, noise: ProcessNoise | None = None, rng: np.random.Generator | int | None = None
+) -> MujocoPlant:
+    """The MJCF cart-pole with the paper's state order ``(theta, theta_dot, x_dot, x)``."""
+    return MujocoPlant(model_path("cartpole.xml"), state=CARTPOLE_STATE, noise=noise, rng=rng)
+
+
+@register("cartpole-swingup")
+def _cartpole_swingup(
+    *, noise: ProcessNoise | None = None, rng: np.random.Generator | int | None = None
+) -> tuple[Plant, Task]:
+    plant = cartpole_plant(noise=noise, rng=rng)
+    rail = plant.state_high[plant.index("x")]
+    low = np.array([-np.pi, -10.0, -5.0, -rail])
+    high = np.array([np.pi, 10.0, 5.0, rail])
+    task = Task(
+        name="cartpole-swingup",
+        state_names=plant.state_names,
+        start=[-np.pi, 0.0, 0.0, 2.0],
+        goal=[0.0, 0.0, 0.0, 0.0],
+        tolerance=[0.2, 1.0, 0.5, 0.3],
+        weights=2.0 / (high - low),
+        sample_low=low,
+        sample_high=high,
+        periodic=plant.periodic,
+        horizon=10.0,
+    )
+    return plant, task
+
+
+@register("mountain-car")
+def _mountain_car(
+    *, noise: ProcessNoise | None = None, rng: np.random.Generator | int | None = None
+) -> tuple[Plant, Task]:
+    plant = MountainCarPlant(noise=noise, rng=rng)
+    low, high = plant.state_low, plant.state_high
+    # The flag stands at 0.45 and the road ends at 0.6: the goal box is everything in between.
+    flag = 0.45
+    task = Task(
+        name="mountain-car",
+        state_names=plant.state_names,
+        start=[plant.params.start_position, 0.0],
+        goal=[(flag + high[0]) / 2, 0.0],
+        tolerance=[(high[0] - flag) / 2, high[1]],
+        weights=2.0 / (high - low),
+        sample_low=low,
+        sample_high=high,
+        periodic=plant.periodic,
+        horizon=400.0,
+    )
+    return plant, task
+
+
+def make(
+    name: str,
+    *,
+    noise: ProcessNoise | None = None,
+    rng: np.random.Generator | int | None = None,
+) -> tuple[Plant, Task]:
+    """A new plant and its task.
+
+    Args:
+        name: one of :data:`TASKS` (``"cartpole-swingup"``, ``"mountain-car"``).
+        noise: process noise for the plant (off by default).
+        rng: seed or generator of the plant's noise.
+
+    Raises:
+        ValueError: unknown task name.
+    """
+    try:
+        factory = TASKS[name]
+    except KeyError:
+        raise ValueError(f"unknown task {name!r}; known tasks: {sorted(TASKS)}") from None
+    return factory(noise=noise, rng=rng)

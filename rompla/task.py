@@ -1,0 +1,102 @@
+"""Tasks: where to start, where to go, how to measure the way."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rompla.utils import as_rng, check_finite, wrap_angles
+
+__all__ = ["Task"]
+
+
+def _vector(value: object, n: int, what: str) -> np.ndarray:
+    out = np.array(np.broadcast_to(np.asarray(value, dtype=float), (n,)))
+    check_finite(out, what)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Task:
+    """A goal-reaching task over a plant's state space.
+
+    Attributes:
+        name: registry name, e.g. ``"cartpole-swingup"``.
+        state_names: names of the state dimensions, shape (nx,).
+        start: start state, shape (nx,).
+        goal: goal state, shape (nx,).
+        tolerance: per-dimension half-widths of the goal region, shape (nx,).
+        weights: metric weights, shape (nx,): ``distance = ||weights * (a - b)||``.
+        sample_low, sample_high: the box the planner samples states in, shape (nx,).
+        periodic: bool, shape (nx,): angle dimensions, wrapped in differences.
+        horizon: the longest plan or episode, in seconds.
+    """
+
+    name: str
+    state_names: tuple[str, ...]
+    start: np.ndarray
+    goal: np.ndarray
+    tolerance: np.ndarray
+    weights: np.ndarray
+    sample_low: np.ndarray
+    sample_high: np.ndarray
+    periodic: np.ndarray = field(default=None)  # type: ignore[assignment]
+    horizon: float = 10.0
+
+    def __post_init__(self) -> None:
+        n = len(self.state_names)
+        for attr in ("start", "goal", "tolerance", "weights", "sample_low", "sample_high"):
+            object.__setattr__(self, attr, _vector(getattr(self, attr), n, f"Task.{attr}"))
+        periodic = np.zeros(n, bool) if self.periodic is None else np.asarray(self.periodic, bool)
+        if periodic.shape != (n,):
+            raise ValueError(f"Task.periodic must have shape ({n},), got {periodic.shape}")
+        periodic.setflags(write=False)
+        object.__setattr__(self, "periodic", periodic)
+        if np.any(self.tolerance <= 0) or np.any(self.weights < 0):
+            raise ValueError("Task.tolerance must be > 0 and Task.weights >= 0")
+        if np.any(self.sample_low >= self.sample_high):
+            raise ValueError("Task.sample_low must be below Task.sample_high in every dimension")
+        if not self.horizon > 0:
+            raise ValueError(f"Task.horizon must be > 0 seconds, got {self.horizon}")
+
+    @property
+    def state_dim(self) -> int:
+        return len(self.state_names)
+
+    def difference(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """``a - b`` with angles wrapped into [-pi, pi); broadcasts over (..., nx)."""
+        return wrap_angles(np.asarray(a, dtype=float) - np.asarray(b, dtype=float), self.periodic)
+
+    def distance(self, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
+        """Weighted distance between states (default: to the goal); shape (...,)."""
+        b = self.goal if b is None else b
+        return np.linalg.norm(self.difference(a, b) * self.weights, axis=-1)
+
+    def is_goal(self, states: np.ndarray) -> np.ndarray:
+        """Whether states (..., nx) lie in the goal region; shape (...,).
+
+        Edges count as inside, to 1e-12, so that a box written in decimals holds its own edge.
+        """
+        excess = np.abs(self.difference(states, self.goal)) - self.tolerance
+        return np.all(excess <= 1e-12, axis=-1)
+
+    def sample(self, rng: np.random.Generator | int | None, n: int | None = None) -> np.ndarray:
+        """Uniform states in the sampling box; shape (nx,) or (n, nx)."""
+        size = None if n is None else (n, self.state_dim)
+        low, high = self.sample_low, self.sample_high
+        if size is None:
+            return as_rng(rng).uniform(low, high)
+        return as_rng(rng).uniform(low, high, size)
+
+    def describe(self) -> dict[str, object]:
+        """A JSON-ready description of the task."""
+        return {
+            "name": self.name,
+            "state_names": list(self.state_names),
+            "start": self.start.tolist(),
+            "goal": self.goal.tolist(),
+            "tolerance": self.tolerance.tolist(),
+            "horizon_s": self.horizon,
+        }

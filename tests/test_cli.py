@@ -1,0 +1,63 @@
+"""The ``rompla`` command."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from rompla.cli import build_parser, main
+
+
+def test_every_subcommand_has_help(capsys):
+    parser = build_parser()
+    commands = parser._subparsers._group_actions[0].choices
+    for name in commands:
+        with pytest.raises(SystemExit) as exit_:
+            main([name, "--help"])
+        assert exit_.value.code == 0
+        assert "usage: rompla" in capsys.readouterr().out
+
+
+def test_simulate_prints_records_and_writes_json(tmp_path, capsys):
+    out, rrd = tmp_path / "sim.json", tmp_path / "sim.rrd"
+    assert (
+        main(
+            [
+                "simulate",
+                "cartpole-swingup",
+                "--seconds",
+                "1",
+                "--json",
+                str(out),
+                "--record",
+                str(rrd),
+            ]
+        )
+        == 0
+    )
+    text = capsys.readouterr().out
+    assert "theta_dot" in text and "simulated" in text
+    result = json.loads(out.read_text())
+    assert result["task"] == "cartpole-swingup" and len(result["final_state"]) == 4
+    assert 0 < result["seconds"] <= 1.0 + 1e-9
+    assert rrd.stat().st_size > 1000
+
+
+def test_bench_plant_json(tmp_path):
+    out = tmp_path / "plant.json"
+    assert main(["bench", "plant", "--task", "mountain-car", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["single_step_per_s"] > 0 and result["rollout_batched_steps_per_s"] > 0
+
+
+def test_bad_task_is_a_clear_error(capsys):
+    assert main(["simulate", "nope"]) == 2
+    assert "unknown task 'nope'" in capsys.readouterr().err
+
+
+def test_console_script_runs():
+    done = subprocess.run(
+        [sys.executable, "-m", "rompla.cli", "tasks"], capture_output=True, text=True, check=True
+    )
+    assert "cartpole-swingup" in done.stdout and "mountain-car" in done.stdout
