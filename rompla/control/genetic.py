@@ -1,0 +1,348 @@
+"""A real-coded genetic algorithm over a bounded box, with pycma's ask/tell interface.
+
+Candidates are arrays of any shape (``(nu,)`` for GAL-MPC's one-step cost, ``(H, nu)`` for a
+horizon of H action blocks).  One generation is::
+
+    X = opt.ask()          # (population, *shape)
+    opt.tell(X, cost(X))   # costs (population,)
+
+Breeding ("### Selection / Crossover / Mutation" in :meth:`GeneticOptimizer.ask`): the ``elite``
+best of the last told generation pass unchanged; every other child has two parents picked by
+tournament, is recombined by blend (BLX-alpha) or uniform crossover with probability
+``crossover_rate``, and each gene is mutated with probability ``mutation_rate`` by Gaussian noise of
+standard deviation ``mutation_scale * (upper - lower)``; genes leaving the box are reflected back
+into it.  With elitism the best cost of successive generations never increases for a fixed cost.
+
+Model-predictive control warm-starts every control step from the last one: :meth:`reset` with the
+previous (shifted) population and its costs makes the next :meth:`ask` breed from it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+
+from rompla.utils import as_rng, check_finite
+
+__all__ = ["GeneticOptimizer", "OptimizeResult"]
+
+
+class OptimizeResult(NamedTuple):
+    """Best candidate seen since the last :meth:`GeneticOptimizer.reset`.
+
+    Attributes:
+        x_best: the candidate, shape ``shape`` (None before the first ``tell``).
+        f_best: its cost (``inf`` before the first ``tell``).
+        generations: generations told.
+        evaluations: candidates told.
+    """
+
+    x_best: np.ndarray | None
+    f_best: float
+    generations: int
+    evaluations: int
+
+
+class GeneticOptimizer:
+    """Genetic minimiser over the box ``lower <= x <= upper``.
+
+    Args:
+        lower, upper: bounds, arrays of the candidates' shape (or broadcastable to ``shape``).
+        shape: candidate shape; default the broadcast shape of ``lower`` and ``upper``.
+        population: candidates per generation, >= 2.
+        elite: best candidates copied unchanged into the next generation, ``0 <= elite <
+            population``.
+        crossover: ``"blend"`` (BLX-alpha, children uniform in the parents' interval widened by
+            ``blend_alpha`` on each side) or ``"uniform"`` (each gene from either parent).
+        crossover_rate: probability that a child is recombined rather than a copy of a parent.
+        blend_alpha: widening of BLX-alpha.
+        mutation_scale: standard deviation of the Gaussian mutation, as a fraction of the box
+            width per gene.
+        mutation_rate: probability that a gene of a child is mutated.
+        mutation_decay: factor applied to the mutation scale after every generation (1: none);
+            restored by :meth:`reset`.
+        tournament: tournament size of parent selection (>= 1; 1 is uniform random choice).
+        max_generations: generations after which :meth:`stop` reports ``"maxiter"``.
+        tolfun: :meth:`stop` reports ``"tolfun"`` when the last generation's finite costs span at
+            most this.
+        rng: seed or generator; the optimizer is deterministic for a seed.
+
+    Raises:
+        ValueError: bounds not finite, not broadcastable to ``shape`` or not ``lower < upper``;
+            bad population, elite, rates or crossover name.
+    """
+
+    def __init__(
+        self,
+        lower: np.ndarray | float,
+        upper: np.ndarray | float,
+        *,
+        shape: tuple[int, ...] | None = None,
+        population: int = 24,
+        elite: int = 2,
+        crossover: str = "blend",
+        crossover_rate: float = 0.9,
+        blend_alpha: float = 0.3,
+        mutation_scale: float = 0.1,
+        mutation_rate: float = 0.5,
+        mutation_decay: float = 1.0,
+        tournament: int = 2,
+        max_generations: int | None = None,
+        tolfun: float = 1e-12,
+        rng: np.random.Generator | int | None = None,
+    ) -> None:
+        lo = np.asarray(lower, dtype=float)
+        hi = np.asarray(upper, dtype=float)
+        try:
+            broadcast = np.broadcast_shapes(lo.shape, hi.shape)
+            shape = broadcast if shape is None else tuple(int(s) for s in shape)
+            lo, hi = np.broadcast_to(lo, shape).copy(), np.broadcast_to(hi, shape).copy()
+        except ValueError:
+            raise ValueError(
+                f"bounds of shapes {lo.shape} and {hi.shape} do not broadcast to shape {shape}"
+            ) from None
+        if lo.size == 0:
+            raise ValueError(f"the search space is empty: shape {shape}")
+        check_finite(lo, "lower")
+        check_finite(hi, "upper")
+        if not np.all(lo < hi):
+            raise ValueError("lower must be strictly below upper in every coordinate")
+        if int(population) != population or population < 2:
+            raise ValueError(f"population must be an integer >= 2, got {population!r}")
+        if int(elite) != elite or not 0 <= elite < population:
+            raise ValueError(f"elite must be an integer in [0, population), got {elite!r}")
+        if crossover not in ("blend", "uniform"):
+            raise ValueError(f"crossover must be 'blend' or 'uniform', got {crossover!r}")
+        for name, value in (("crossover_rate", crossover_rate), ("mutation_rate", mutation_rate)):
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+        if not mutation_scale >= 0 or not blend_alpha >= 0 or not 0 < mutation_decay <= 1:
+            raise ValueError(
+                "need mutation_scale >= 0, blend_alpha >= 0 and 0 < mutation_decay <= 1, got "
+                f"{mutation_scale!r}, {blend_alpha!r}, {mutation_decay!r}"
+            )
+        if int(tournament) != tournament or tournament < 1:
+            raise ValueError(f"tournament must be an integer >= 1, got {tournament!r}")
+        self.lower, self.upper, self.shape = lo, hi, tuple(shape)
+        self.population = int(population)
+        self.elite = int(elite)
+        self.crossover = crossover
+        self.crossover_rate = float(crossover_rate)
+        self.blend_alpha = float(blend_alpha)
+        self.mutation_scale = float(mutation_scale)
+        self.mutation_rate = float(mutation_rate)
+        self.mutation_decay = float(mutation_decay)
+        self.tournament = int(tournament)
+        self.max_generations = max_generations
+        self.tolfun = float(tolfun)
+        self._rng = as_rng(rng)
+        self.reset()
+
+    # -- state ---------------------------------------------------------------------------------
+    def reset(
+        self,
+        mean: np.ndarray | None = None,
+        *,
+        population: np.ndarray | None = None,
+        costs: np.ndarray | None = None,
+        spread: float | None = None,
+    ) -> GeneticOptimizer:
+        """Restart the search (counters, best and mutation scale); returns ``self``.
+
+        Args:
+            mean: centre of the first generation, shape ``shape``: it is the first member, the
+                others are Gaussian around it with ``spread`` (default ``mutation_scale``) times
+                the box width.  Default: uniform in the box.
+            population: candidates (k, *shape) for the next :meth:`ask`.  Without ``costs`` they
+                open the first generation (topped up from ``mean`` or uniform samples when
+                ``k < population``); with ``costs`` (k,) they are treated as an already evaluated
+                generation (e.g. the previous control step's, shifted) that the next :meth:`ask`
+                breeds from.
+            costs: the costs of ``population``.
+            spread: see ``mean``.
+        """
+        self._scale = self.mutation_scale
+        self._generations = 0
+        self._evaluations = 0
+        self._x_best: np.ndarray | None = None
+        self._f_best = np.inf
+        self._last_costs: np.ndarray | None = None
+        self._parents: np.ndarray | None = None
+        self._parent_costs: np.ndarray | None = None
+        self._seeds: list[np.ndarray] = []
+        width = self.upper - self.lower
+        sigma = self.mutation_scale if spread is None else float(spread)
+        if mean is not None:
+            mean = self._check_candidates(np.asarray(mean, float)[None], "mean")[0]
+        if population is not None:
+            population = self._check_candidates(population, "population")
+            if costs is not None:
+                costs = self._check_costs(costs, population.shape[0])
+                self._parents, self._parent_costs = self._clip(population), costs
+                self._initial = None
+                return self
+        elif costs is not None:
+            raise ValueError("costs given without population")
+        first = [] if population is None else list(self._clip(population))
+        if mean is not None and len(first) < self.population:
+            first.append(self._clip(mean))
+        missing = self.population - len(first)
+        if missing > 0:
+            if mean is not None:
+                noise = self._rng.normal(0.0, 1.0, (missing, *self.shape)) * (sigma * width)
+                extra = self._reflect(mean + noise)
+            else:
+                extra = self._rng.uniform(self.lower, self.upper, (missing, *self.shape))
+            first.extend(extra)
+        self._initial = np.stack(first[: self.population])
+        return self
+
+    def seed_population(self, x: np.ndarray) -> GeneticOptimizer:
+        """Put candidates ``x`` (shape ``shape`` or (k, *shape)) into the next :meth:`ask`.
+
+        They replace the last (non-elite) children; returns ``self``.
+        """
+        x = np.asarray(x, dtype=float)
+        x = self._check_candidates(x[None] if x.shape == self.shape else x, "seed")
+        self._seeds.extend(self._clip(x))
+        return self
+
+    @property
+    def last_generation(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The last told candidates (k, *shape) and costs (k,), or None before a ``tell``.
+
+        Copies; for warm starts, e.g. ``reset(population=shifted(x), costs=c)``.
+        """
+        if self._parents is None:
+            return None
+        return self._parents.copy(), self._parent_costs.copy()
+
+    @property
+    def result(self) -> OptimizeResult:
+        x = None if self._x_best is None else self._x_best.copy()
+        return OptimizeResult(x, float(self._f_best), self._generations, self._evaluations)
+
+    def stop(self) -> dict[str, float]:
+        """Termination reasons met, e.g. ``{"maxiter": 50}``; empty while the search goes on."""
+        reasons: dict[str, float] = {}
+        if self.max_generations is not None and self._generations >= self.max_generations:
+            reasons["maxiter"] = self.max_generations
+        if self._last_costs is not None:
+            finite = self._last_costs[np.isfinite(self._last_costs)]
+            if finite.size and finite.max() - finite.min() <= self.tolfun:
+                reasons["tolfun"] = self.tolfun
+        return reasons
+
+    # -- ask / tell ----------------------------------------------------------------------------
+    def ask(self) -> np.ndarray:
+        """The next generation, shape (population, *shape), inside the bounds."""
+        if self._parents is None:
+            children = self._initial.copy()
+        else:
+            children = self._breed(self._parents, self._parent_costs)
+        if self._seeds:
+            seeds = np.stack(self._seeds[: self.population - self.elite])
+            children[self.population - seeds.shape[0] :] = seeds
+            self._seeds = []
+        return children
+
+    def tell(self, population: np.ndarray, costs: np.ndarray) -> GeneticOptimizer:
+        """Report the costs (population,) of candidates (population, *shape); returns ``self``.
+
+        Non-finite costs (NaN, inf) rank last.
+        """
+        population = self._check_candidates(population, "population")
+        costs = self._check_costs(costs, population.shape[0])
+        best = int(np.argmin(costs))
+        if costs[best] < self._f_best:
+            self._f_best, self._x_best = float(costs[best]), population[best].copy()
+        self._parents, self._parent_costs = population.copy(), costs
+        self._last_costs = costs
+        self._generations += 1
+        self._evaluations += population.shape[0]
+        self._scale *= self.mutation_decay
+        return self
+
+    def optimize(
+        self,
+        cost_fn: Callable[[np.ndarray], np.ndarray],
+        generations: int | None = None,
+        *,
+        callback: Callable[[GeneticOptimizer], None] | None = None,
+    ) -> GeneticOptimizer:
+        """Run generations until ``generations`` more are done or :meth:`stop` says so.
+
+        Args:
+            cost_fn: batched cost, ``(population, *shape) -> (population,)``.
+            generations: how many generations to run (default: until ``max_generations``).
+            callback: called with ``self`` after every generation (e.g. for logging).
+
+        Returns:
+            ``self``; see :attr:`result`.
+        """
+        if generations is None and self.max_generations is None:
+            raise ValueError("optimize needs generations or max_generations")
+        target = None if generations is None else self._generations + int(generations)
+        while (target is None or self._generations < target) and not self.stop():
+            x = self.ask()
+            self.tell(x, np.asarray(cost_fn(x), dtype=float))
+            if callback is not None:
+                callback(self)
+        return self
+
+    # -- breeding ------------------------------------------------------------------------------
+    def _breed(self, parents: np.ndarray, costs: np.ndarray) -> np.ndarray:
+        rng, n = self._rng, self.population
+        order = np.argsort(costs, kind="stable")
+        rank = np.empty(len(costs), int)
+        rank[order] = np.arange(len(costs))
+        children = np.empty((n, *self.shape))
+        n_elite = min(self.elite, len(costs))
+        children[:n_elite] = parents[order[:n_elite]]
+        m = n - n_elite
+        if m == 0:
+            return children
+        ### Selection: tournaments on rank (the lower rank wins)
+        entrants = rng.integers(0, len(costs), (2, m, self.tournament))
+        winners = np.take_along_axis(
+            entrants, np.argmin(rank[entrants], axis=-1)[..., None], axis=-1
+        )[..., 0]
+        a, b = parents[winners[0]], parents[winners[1]]
+        ### Crossover: blend (BLX-alpha) or uniform, per child with probability crossover_rate
+        if self.crossover == "blend":
+            low, high = np.minimum(a, b), np.maximum(a, b)
+            widen = self.blend_alpha * (high - low)
+            mixed = rng.uniform(low - widen, high + widen)
+        else:
+            mixed = np.where(rng.random(a.shape) < 0.5, a, b)
+        recombine = (rng.random(m) < self.crossover_rate).reshape((m,) + (1,) * len(self.shape))
+        kids = np.where(recombine, mixed, a)
+        ### Mutation: Gaussian per gene with probability mutation_rate, reflected into the box
+        mutate = rng.random(kids.shape) < self.mutation_rate
+        noise = rng.normal(0.0, 1.0, kids.shape) * (self._scale * (self.upper - self.lower))
+        children[n_elite:] = self._reflect(kids + mutate * noise)
+        return children
+
+    def _reflect(self, x: np.ndarray) -> np.ndarray:
+        """Reflect coordinates at the bounds (period 2 * width), so the box is never left."""
+        width = self.upper - self.lower
+        y = np.mod(x - self.lower, 2.0 * width)
+        return self.lower + np.where(y > width, 2.0 * width - y, y)
+
+    def _clip(self, x: np.ndarray) -> np.ndarray:
+        return np.clip(x, self.lower, self.upper)
+
+    def _check_candidates(self, x: np.ndarray, what: str) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.ndim != len(self.shape) + 1 or x.shape[1:] != self.shape:
+            raise ValueError(f"{what} must have shape (k, *{self.shape}), got {x.shape}")
+        check_finite(x, what)
+        return x
+
+    def _check_costs(self, costs: np.ndarray, n: int) -> np.ndarray:
+        costs = np.asarray(costs, dtype=float)
+        if costs.shape != (n,):
+            raise ValueError(f"costs must have shape ({n},), got {costs.shape}")
+        return np.where(np.isnan(costs), np.inf, costs)

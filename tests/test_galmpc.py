@@ -1,0 +1,288 @@
+"""GAL-MPC: reference selection, eq. 4 with and without active learning, horizon balancing."""
+
+import numpy as np
+import pytest
+
+import rompla
+from rompla import ProcessNoise, Task
+from rompla.control.galmpc import GALMPC, GALMPCConfig, run_episode
+from rompla.learning.model import TrueModel
+
+
+class PointModel:
+    """A point on a line, ``(x, v)``: next = (x + dt v', v') with v' = u_0 (+ u_1 when nu=2).
+
+    ``std`` is ``wild_std`` in the position dimension where the predicted x > ``wild_from``.
+    """
+
+    state_dim = 2
+    dt = 0.1
+    periodic = np.zeros(2, bool)
+
+    def __init__(self, action_dim=1, wild_from=np.inf, wild_std=0.0):
+        self.action_dim = action_dim
+        self.wild_from, self.wild_std = wild_from, wild_std
+        self.calls = 0
+
+    def predict_next(self, states, actions, *, return_std=False):
+        self.calls += 1
+        v = actions.sum(axis=1)
+        nxt = np.stack([states[:, 0] + self.dt * v, v], axis=1)
+        std = np.zeros_like(nxt)
+        std[nxt[:, 0] > self.wild_from, 0] = self.wild_std
+        return (nxt, std) if return_std else nxt
+
+    def update(self, states, actions, next_states):
+        return self
+
+
+def point_task(goal=(0.0, 0.0), tolerance=(0.05, 0.5)):
+    return Task(
+        name="point",
+        state_names=("x", "v"),
+        start=[0.0, 0.0],
+        goal=goal,
+        tolerance=tolerance,
+        weights=[1.0, 0.1],
+        sample_low=[-5.0, -5.0],
+        sample_high=[5.0, 5.0],
+    )
+
+
+def point_controller(model=None, task=None, ref=None, **config):
+    model = PointModel() if model is None else model
+    task = point_task(goal=(10.0, 0.0)) if task is None else task
+    if ref is None:
+        x = np.linspace(0.0, 2.0, 21)
+        ref = np.stack([x, np.full_like(x, 1.0)], axis=1)
+    config.setdefault("mode", "one_step")
+    return GALMPC(
+        model,
+        task,
+        model.dt * np.arange(len(ref)),
+        ref,
+        action_low=-np.ones(model.action_dim) * 2,
+        action_high=np.ones(model.action_dim) * 2,
+        valid_low=[-5.0, -np.inf],
+        valid_high=[5.0, np.inf],
+        config=GALMPCConfig(**config),
+        rng=0,
+    )
+
+
+# -- reference selection -----------------------------------------------------------------------
+def test_reference_index_never_moves_back_and_reaches_the_end():
+    ctl = point_controller(generations=2)
+    # a state that follows the reference with a lag and noise, then jumps back to the start
+    rng = np.random.default_rng(0)
+    indices = []
+    for k in range(30):
+        x = min(0.1 * max(k - 2, 0), 2.0) + rng.normal(0, 0.02)
+        ctl.act(np.array([x, 1.0]))
+        indices.append(ctl.reference_index_)
+    assert indices[-1] == 20
+    ctl.act(np.array([0.0, 0.0]))
+    indices.append(ctl.reference_index_)
+    assert np.all(np.diff(indices) >= 0) and indices[-1] == 20
+    np.testing.assert_array_equal(ctl.reference_state_, [2.0, 1.0])
+    ctl.reset()
+    assert ctl.reference_index_ == 0
+
+
+def test_selection_does_not_stall_short_of_a_reference_the_state_follows():
+    # The reference slows down at its end; the state stops between its last points.
+    x = np.concatenate([np.linspace(0.0, 1.9, 15), [1.92, 1.94, 1.96, 1.98, 2.0]])
+    ref = np.stack([x, np.zeros(20)], axis=1)
+    stalled = point_controller(ref=ref, generations=1, advance_tolerance=0.0)
+    follows = point_controller(ref=ref, generations=1)  # default: the goal tolerance's size
+    for ctl in (stalled, follows):
+        for _ in range(40):
+            ctl.act(np.array([1.93, 0.0]))
+    assert stalled.reference_index_ in (15, 16)  # nearest-point selection alone stalls
+    assert follows.reference_index_ == 19
+    # and in the goal region the reference counts as done
+    in_goal = point_controller(task=point_task(goal=(1.0, 0.0), tolerance=(0.5, 1.0)), ref=ref)
+    in_goal.act(np.array([0.9, 0.0]))
+    assert in_goal.reference_index_ == 19
+
+
+# -- one-step mode (eq. 4) -------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def cartpole_true():
+    plant, task = rompla.make("cartpole-swingup")
+    return plant, task, TrueModel.cartpole(plant)
+
+
+@pytest.mark.parametrize("u_star", [3.7, -9.2])
+def test_one_step_matches_a_brute_force_grid(cartpole_true, u_star):
+    plant, task, model = cartpole_true
+    state = np.array([2.5, 3.0, -1.0, 0.4])
+    target = model.predict_next(state[None], np.array([[u_star]]))[0]
+    ctl = GALMPC.for_plant(
+        model,
+        plant,
+        task,
+        [0.0, plant.dt],
+        np.stack([state, target]),
+        config=GALMPCConfig(mode="one_step", K=0.0),
+        rng=1,
+    )
+    u = ctl.act(state)
+    grid = np.linspace(-10.0, 10.0, 4001)[:, None]
+    grid_costs = ctl.stage_cost(
+        model.predict_next(np.repeat(state[None], len(grid), 0), grid), 0.0, target
+    )
+    assert ctl.last_cost_ <= grid_costs.min() + 1e-4
+    assert u[0] == pytest.approx(grid[np.argmin(grid_costs), 0], abs=0.05)
+    assert u[0] == pytest.approx(u_star, abs=0.05)
+    np.testing.assert_allclose(ctl.target_state_, task.difference(target, 0.0))
+
+
+def test_one_step_evaluates_a_generation_in_one_batched_call():
+    model = PointModel()
+    ctl = point_controller(model=model, generations=7)
+    ctl.act(np.zeros(2))
+    assert model.calls == 7
+
+
+def test_multi_dimensional_actions():
+    model = PointModel(action_dim=2)
+    ref = np.array([[0.0, 0.0], [0.25, 2.5]])  # needs u_0 + u_1 = 2.5
+    ctl = point_controller(model=model, ref=ref, generations=15)
+    u = ctl.act(np.zeros(2))
+    assert u.shape == (2,) and np.all(np.abs(u) <= 2.0)
+    assert u.sum() == pytest.approx(2.5, abs=0.02)
+
+
+def test_active_learning_pulls_towards_uncertainty_only_when_k_is_positive():
+    # Reference: stay at x = 0.  The model is unsure (std 0.5 in x) beyond x = 0.05.
+    ref = np.zeros((5, 2))
+    task = point_task(goal=(0.0, 0.0))
+    chosen = {}
+    for k in (0.0, 2.0):
+        model = PointModel(wild_from=0.05, wild_std=0.5)
+        ctl = point_controller(model=model, task=task, ref=ref, K=k, d=(0.5, 25.0), generations=15)
+        ctl.act(np.zeros(2))
+        chosen[k] = ctl.last_prediction_[0]
+    assert abs(chosen[0.0]) < 0.01  # pure tracking: stay
+    assert chosen[2.0] > 0.05  # exploring: into the uncertain region ...
+    assert chosen[2.0] < 0.2  # ... but D keeps it near the reference
+
+
+# -- horizon mode ----------------------------------------------------------------------------------
+def test_horizon_mode_balances_the_cartpole_under_force_noise():
+    plant, task = rompla.make("cartpole-swingup", noise=ProcessNoise(force_std=1.0), rng=3)
+    ctl = GALMPC.for_plant(
+        TrueModel.cartpole(plant), plant, task, config=GALMPCConfig(mode="horizon"), rng=0
+    )
+    record = run_episode(ctl, plant, task, seconds=5.0, start=[0.15, 0.0, 0.0, 0.0])
+    assert record.valid and record.success
+    assert len(record.actions) == 250
+    assert task.is_goal(record.states[-1])
+    assert np.max(np.abs(record.states[:, 0])) < 0.3
+    assert ctl.last_mode_ == "horizon"
+
+
+def test_horizon_mode_one_call_per_period_and_deterministic():
+    actions = []
+    for _ in range(2):
+        model = PointModel()
+        ctl = point_controller(
+            model=model, mode="horizon", horizon_blocks=3, block_steps=2, horizon_generations=2
+        )
+        actions.append([ctl.act(np.array([0.1 * k, 1.0])) for k in range(8)])
+        assert model.calls == 8 * 2 * 6
+    np.testing.assert_array_equal(actions[0], actions[1])
+
+
+def test_horizon_mode_tracks_the_reference_ahead():
+    ctl = point_controller(
+        task=point_task(goal=(2.0, 0.0)),
+        mode="horizon",
+        horizon_blocks=4,
+        block_steps=2,
+        horizon_generations=3,
+    )
+    state = np.zeros(2)
+    model = ctl.model
+    for _ in range(20):
+        state = model.predict_next(state[None], ctl.act(state)[None])[0]
+    # the reference moves at 1 m/s: after 2 s the point is near its end, x = 2
+    assert ctl.reference_index_ == 19  # the state before the last step
+    assert state[0] == pytest.approx(2.0, abs=0.15)
+
+
+def test_hybrid_switches_to_horizon_at_the_end_of_the_reference():
+    ctl = point_controller(mode="hybrid", horizon_blocks=2, block_steps=2)
+    ctl.act(np.zeros(2))
+    assert ctl.last_mode_ == "one_step"
+    for k in range(1, 21):
+        ctl.act(np.array([0.1 * k, 1.0]))
+        assert ctl.reference_index_ == k
+        assert ctl.last_mode_ == ("horizon" if k == 20 else "one_step")
+
+
+# -- episodes and inputs ---------------------------------------------------------------------------
+class Push:
+    def __init__(self, force):
+        self.force = force
+
+    def reset(self):
+        pass
+
+    def act(self, state):
+        return np.array([self.force])
+
+
+def test_run_episode_stops_at_the_rail():
+    plant, task = rompla.make("cartpole-swingup")
+    record = run_episode(Push(10.0), plant, task, seconds=5.0)
+    assert not record.valid and not record.success
+    assert len(record.actions) < 250 and record.states.shape == (len(record.actions) + 1, 4)
+    assert np.isnan(record.tracking_mse) and not record.reached_goal
+
+
+def test_run_episode_hold_box():
+    plant, task = rompla.make("cartpole-swingup")
+    upright = [0.0, 0.0, 0.0, 0.0]
+    # no control: the pole falls from upright (slowly), leaving |theta| < 0.3
+    record = run_episode(Push(0.0), plant, task, seconds=3.0, start=[0.01, 0, 0, 0])
+    assert record.reached_goal and record.goal_time == 0.0
+    assert not record.balanced and not record.success
+    loose = run_episode(
+        Push(0.0),
+        plant,
+        task,
+        seconds=3.0,
+        start=[0.01, 0, 0, 0],
+        hold_box=lambda s: np.ones(len(s), bool),
+    )
+    assert loose.balanced and loose.success
+    assert run_episode(Push(0.0), plant, task, seconds=0.1, start=upright).success
+
+
+def test_bad_inputs():
+    model, task = PointModel(), point_task()
+    ref = np.zeros((3, 2))
+    kwargs = dict(action_low=[-1.0], action_high=[1.0])
+    with pytest.raises(ValueError, match="reference_states"):
+        GALMPC(model, task, [0.0, 0.1, 0.2], np.zeros((3, 3)), **kwargs)
+    with pytest.raises(ValueError, match="increasing"):
+        GALMPC(model, task, [0.0, 0.2, 0.1], ref, **kwargs)
+    with pytest.raises(ValueError, match="action_low"):
+        GALMPC(model, task, [0.0, 0.1, 0.2], ref, action_low=[1.0], action_high=[-1.0])
+    with pytest.raises(ValueError, match="action_low"):
+        GALMPC(model, task, [0.0, 0.1, 0.2], ref, action_low=[-1.0, 0.0], action_high=[1.0])
+    with pytest.raises(ValueError, match="finite"):
+        GALMPC(model, task, [0.0, 0.1, 0.2], ref + np.nan, **kwargs)
+    with pytest.raises(ValueError, match="mode"):
+        GALMPCConfig(mode="two_step")
+    with pytest.raises(ValueError, match="population"):
+        GALMPCConfig(population=1)
+    with pytest.raises(ValueError, match="K"):
+        GALMPCConfig(K=-1.0)
+    ctl = GALMPC(model, task, [0.0, 0.1, 0.2], ref, **kwargs)
+    with pytest.raises(ValueError, match="state must have shape"):
+        ctl.act(np.zeros(3))
+    with pytest.raises(ValueError, match="seconds"):
+        run_episode(ctl, rompla.make("cartpole-swingup")[0], task, seconds=0.0)
