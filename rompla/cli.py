@@ -48,6 +48,7 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     """Drive the plant with seeded random pushes held for ``--hold`` seconds and report it."""
+    from rompla.pipeline import log_execution
     from rompla.plant import ProcessNoise
     from rompla.registry import make
 
@@ -77,26 +78,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     distance = float(task.distance(states_arr[-1]))
     print(f"simulated {times[-1]:.2f} s of {args.task} ({reason}); distance to goal {distance:.3f}")
     logger = _logger(args, f"rompla-simulate-{args.task}")
-    logger.log_run(
-        "plant",
-        times,
-        states_arr,
-        actions_arr,
-        state_names=plant.state_names,
-        action_names=plant.action_names,
-    )
-    if args.task.startswith("cartpole"):
-        from rompla.cartpole import CartPoleParams
-
-        params = CartPoleParams.from_model(plant.model)
-        logger.log_cartpole(
-            "plant/animation",
-            times,
-            states_arr[:, plant.index("x")],
-            states_arr[:, plant.index("theta")],
-            rail=float(plant.state_high[-1]),
-            pole_length=2 * params.half_length,
-        )
+    log_execution(logger, plant, states_arr, actions_arr)
     logger.close()
     if args.record:
         print(f"recorded {args.record}")
@@ -113,17 +95,96 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_learn(args: argparse.Namespace) -> int:
+    """Learn a task from scratch (or from a saved model) and write the results to DIR."""
+    from dataclasses import replace
+
+    from rompla.pipeline import learn, learn_phase1, load_model, new_model
+    from rompla.presets import preset
+    from rompla.registry import make
+
+    plant, task = make(args.task)
+    config = preset(task.name).kipla
+    if args.max_iterations is not None:
+        config = replace(config, max_iterations=args.max_iterations)
+    if args.model:
+        model = load_model(args.model)
+    else:
+        model = new_model(plant, task, plain=args.plain_model)
+    options = dict(
+        model=model, seed=args.seed, out_dir=args.out, resume=args.resume, progress=not args.quiet
+    )
+    logger = _logger(args, f"rompla-learn-{args.task}")
+    try:
+        if args.phase == "1":
+            kipla = learn_phase1(plant, task, config=config, logger=logger, **options)
+            summary = {**kipla.summary(), "phase1_iterations": len(kipla.history)}
+        else:
+            summary = learn(plant, task, phase1=config, logger=logger, **options).summary
+    finally:
+        logger.close()
+    print(
+        f"{task.name}: {'solved' if summary['success'] else 'NOT solved'}; "
+        f"{summary['phase1_iterations']} phase-1 iterations, "
+        f"{summary.get('phase2_episodes', 0)} phase-2 episodes, "
+        f"{summary['real_interaction_s']:.1f} s of real interaction, "
+        f"{summary['wall_s']:.1f} s wall clock; wrote {args.out}"
+    )
+    if args.record:
+        print(f"recorded {args.record}")
+    return 0 if summary["success"] else 1
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    """Evaluate a learned controller under force noise."""
+    from rompla.closed_loop import evaluate, load_controller
+    from rompla.plant import ProcessNoise
+    from rompla.registry import make
+
+    controller = load_controller(args.run_dir)
+    name = controller.task.name
+
+    def make_plant(seed: int):
+        return make(name, noise=ProcessNoise(force_std=args.noise), rng=seed)[0]
+
+    start_noise = None if args.start_noise == 0 else args.start_noise * controller.task.tolerance
+    result = evaluate(
+        controller,
+        make_plant,
+        controller.task,
+        episodes=args.episodes,
+        seconds=args.seconds,
+        start_noise=start_noise,
+        seed=args.seed,
+    )
+    result = {"task": name, "noise": args.noise, **result}
+    for key, value in result.items():
+        print(f"{key:<20} {value}")
+    _write_json(args.json, result)
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "plant":
         from rompla.bench import plant as bench
 
-        result = bench.run(task=args.task)
+        result = bench.run(task=args.task or "cartpole-swingup")
     elif args.what == "lwpr":
         from rompla.bench import lwpr as bench
 
-        result = bench.run(seeds=args.seeds, quick=args.quick)
-    else:  # argparse restricts the choices
-        raise AssertionError(args.what)
+        result = bench.run(seeds=args.seeds or 5, quick=args.quick)
+    elif args.what == "kipla":
+        from rompla.bench import kipla as bench
+
+        result = bench.run(
+            task=args.task or "cartpole-swingup",
+            seeds=args.seeds or 10,
+            max_iterations=args.max_iterations,
+        )
+    else:
+        from rompla.bench import planner as bench
+
+        result = bench.run(trials=args.trials, time_limit=args.time_limit)
     print(bench.format_table(result))
     _write_json(args.json, result)
     return 0
@@ -152,11 +213,48 @@ def build_parser() -> argparse.ArgumentParser:
     _add_recording(p)
     p.set_defaults(run=_cmd_simulate)
 
-    p = sub.add_parser("bench", help="benchmarks: plant, lwpr")
-    p.add_argument("what", choices=["plant", "lwpr"])
-    p.add_argument("--task", default="cartpole-swingup", help="task whose plant to measure")
-    p.add_argument("--seeds", type=int, default=5, help="seeds for accuracy figures")
-    p.add_argument("--quick", action="store_true", help="a reduced run (smoke test)")
+    p = sub.add_parser(
+        "learn", help="learn a task from scratch: phase 1 (KiPLA), phase 2 (GAL-MPC)"
+    )
+    p.add_argument("task", help="task name, e.g. cartpole-swingup")
+    p.add_argument("--phase", choices=["1", "all"], default="all", help="phase 1 only, or both")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--resume", action="store_true", help="continue the run in DIR")
+    p.add_argument("--model", metavar="DIR", help="start from the model learned in another run")
+    p.add_argument("--max-iterations", type=int, help="override the phase-1 iteration budget")
+    p.add_argument(
+        "--plain-model",
+        action="store_true",
+        help="the paper's plain LWPR model (all rates from all inputs), not the preset's",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_recording(p)
+    p.set_defaults(run=_cmd_learn)
+
+    p = sub.add_parser("eval", help="success rate of a learned controller under noise")
+    p.add_argument("run_dir", metavar="DIR", help="a `rompla learn` output folder")
+    p.add_argument("--noise", type=float, default=1.0, help="force disturbance std (default 1)")
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--seconds", type=float, default=10.0, help="episode length")
+    p.add_argument(
+        "--start-noise",
+        type=float,
+        default=0.0,
+        help="start perturbation std, in units of the goal tolerance",
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", metavar="PATH", help="also write the result as JSON")
+    p.set_defaults(run=_cmd_eval)
+
+    p = sub.add_parser("bench", help="benchmarks: plant, lwpr, kipla, planner")
+    p.add_argument("what", choices=["plant", "lwpr", "kipla", "planner"])
+    p.add_argument("--task", help="task to measure (plant, kipla; default cartpole-swingup)")
+    p.add_argument("--seeds", type=int, help="seeds (lwpr: 5, kipla: 10)")
+    p.add_argument("--max-iterations", type=int, help="kipla: override the iteration budget")
+    p.add_argument("--trials", type=int, default=20, help="planner: trials per planner")
+    p.add_argument("--time-limit", type=float, default=10.0, help="planner: seconds per trial")
+    p.add_argument("--quick", action="store_true", help="lwpr: a reduced run (smoke test)")
     p.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     p.set_defaults(run=_cmd_bench)
     return parser

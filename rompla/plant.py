@@ -117,10 +117,14 @@ class PlantBase:
     def _init_noise(
         self, noise: ProcessNoise | None, rng: np.random.Generator | int | None
     ) -> None:
+        self.set_noise(noise)
+        self._rng = as_rng(rng)
+
+    def set_noise(self, noise: ProcessNoise | None) -> None:
+        """Change the process noise (None: none); the generator is kept."""
         self.noise = noise if noise is not None else ProcessNoise()
         std = np.broadcast_to(np.asarray(self.noise.state_std, dtype=float), (self.state_dim,))
         self._state_std = std.copy()
-        self._rng = as_rng(rng)
 
     @property
     def state_dim(self) -> int:
@@ -270,7 +274,7 @@ class PlantBase:
 
     def _rollout(self, starts: np.ndarray, controls: np.ndarray) -> np.ndarray:
         saved, saved_rng, saved_noise = self._get_state(), self._rng, self.noise
-        self.noise = ProcessNoise()
+        self.set_noise(None)
         out = np.empty((starts.shape[0], controls.shape[1] + 1, self.state_dim))
         try:
             for i, (start, seq) in enumerate(zip(starts, controls)):
@@ -280,7 +284,8 @@ class PlantBase:
                     self._advance(action, None)
                     out[i, t + 1] = self._get_state()
         finally:
-            self.noise, self._rng = saved_noise, saved_rng
+            self.set_noise(saved_noise)
+            self._rng = saved_rng
             self._set_state(saved)
         return out
 

@@ -90,13 +90,44 @@ class Task:
             return as_rng(rng).uniform(low, high)
         return as_rng(rng).uniform(low, high, size)
 
-    def describe(self) -> dict[str, object]:
-        """A JSON-ready description of the task."""
-        return {
-            "name": self.name,
-            "state_names": list(self.state_names),
-            "start": self.start.tolist(),
-            "goal": self.goal.tolist(),
-            "tolerance": self.tolerance.tolist(),
-            "horizon_s": self.horizon,
-        }
+    def to_dict(self) -> dict[str, object]:
+        """All fields, JSON-ready; :meth:`from_dict` inverts it."""
+        out: dict[str, object] = {"name": self.name, "state_names": list(self.state_names)}
+        for attr in (
+            "start",
+            "goal",
+            "tolerance",
+            "weights",
+            "sample_low",
+            "sample_high",
+            "periodic",
+        ):
+            out[attr] = getattr(self, attr).tolist()
+        out["horizon"] = self.horizon
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, object]) -> Task:
+        """The task :meth:`to_dict` wrote.
+
+        Raises:
+            ValueError: missing or malformed fields.
+        """
+        try:
+            fields = {
+                k: data[k]
+                for k in (
+                    "name",
+                    "start",
+                    "goal",
+                    "tolerance",
+                    "weights",
+                    "sample_low",
+                    "sample_high",
+                    "periodic",
+                    "horizon",
+                )
+            }
+            return cls(state_names=tuple(data["state_names"]), **fields)
+        except (KeyError, TypeError) as err:
+            raise ValueError(f"not a task description: {err}") from err

@@ -277,6 +277,10 @@ class GALMPC:
         self._plan_costs: np.ndarray | None = None
         self._phase = 0  # control periods already spent in the first (time-anchored) block
         self._selected = False  # no selection yet in this episode
+        # Fresh optimizers too: an episode then depends only on the generator's state, so a
+        # controller saved or checkpointed between episodes continues identically.
+        self._opt_one: GeneticOptimizer | None = None
+        self._opt_horizon: GeneticOptimizer | None = None
         return self
 
     def act(self, state: np.ndarray) -> np.ndarray:
@@ -392,7 +396,7 @@ class GALMPC:
         return result.x_best
 
     def _one_step_optimizer(self) -> GeneticOptimizer:
-        if getattr(self, "_opt_one", None) is None:
+        if self._opt_one is None:
             cfg = self.config
             self._opt_one = GeneticOptimizer(
                 self.action_low,
@@ -408,7 +412,7 @@ class GALMPC:
 
     # -- horizon mode ------------------------------------------------------------------------
     def _horizon_optimizer(self) -> GeneticOptimizer:
-        if getattr(self, "_opt_horizon", None) is None:
+        if self._opt_horizon is None:
             cfg = self.config
             h = cfg.horizon_blocks
             self._opt_horizon = GeneticOptimizer(

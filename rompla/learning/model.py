@@ -7,14 +7,19 @@ known equations, so planner and controller behaviour can be separated from model
 
 from __future__ import annotations
 
+import json
+import os
 from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from rompla.learning.lwpr import LWPR
 from rompla.utils import check_finite, wrap_angles
 
-__all__ = ["ForwardModel", "TrueModel", "check_model_inputs"]
+__all__ = ["ForwardModel", "LWPRModel", "ModelStructure", "TrueModel", "check_model_inputs"]
 
 
 @runtime_checkable
@@ -129,3 +134,215 @@ class TrueModel:
 
     def update(self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray) -> TrueModel:
         return self
+
+
+@dataclass(frozen=True)
+class ModelStructure:
+    """Structure assumed beyond the paper's plain model; the default assumes none.
+
+    Attributes:
+        inputs: the state dimensions the model sees, besides the action (default: all).
+            Dropping, e.g., the cart's position and velocity encodes that the cart-pole's
+            accelerations do not depend on where the cart is.
+        kinematic: ``(position, velocity)`` index pairs whose position is not learned but
+            integrated from the velocity, ``p' = p + dt (v + v') / 2`` (exact for constant
+            acceleration); only the other dimensions' rates are learned.
+    """
+
+    inputs: tuple[int, ...] | None = None
+    kinematic: tuple[tuple[int, int], ...] = ()
+
+    def learned(self, state_dim: int) -> np.ndarray:
+        """Indices of the learned output dimensions."""
+        integrated = {p for p, _ in self.kinematic}
+        return np.array([i for i in range(state_dim) if i not in integrated], dtype=int)
+
+    def input_dims(self, state_dim: int) -> np.ndarray:
+        return np.arange(state_dim) if self.inputs is None else np.array(self.inputs, dtype=int)
+
+    def check(self, state_dim: int) -> None:
+        dims = list(self.input_dims(state_dim)) + [i for pair in self.kinematic for i in pair]
+        if any(not 0 <= i < state_dim for i in dims) or len(self.learned(state_dim)) == 0:
+            raise ValueError(f"ModelStructure {self} does not fit {state_dim} state dimensions")
+
+
+class LWPRModel:
+    """The paper's forward model: LWPR learns the state rate from (state, action).
+
+    Inputs are ``(state, action)``, normalised by the half-widths of the task's sampling box and
+    the action bounds (LWPR's ``norm_in``), so that ``init_D`` is in those units.  The output is
+    the state rate ``(x_{t+1} - x_t) / dt`` with angle differences wrapped; a prediction is
+    ``wrap(x + dt * rate)``.  LWPR's ``norm_out`` is set from the first batch of data (the largest
+    absolute rate per dimension), since rates have no a-priori scale.  ``structure`` optionally
+    drops inputs and integrates positions kinematically (:class:`ModelStructure`).
+
+    Confidence: LWPR's per-output bound times ``dt``, in state units, capped at the sampling
+    box's width (where no receptive field is active LWPR returns a huge value; a capped
+    "knows nothing" keeps costs that multiply by it finite).  Integrated positions take their
+    velocity's confidence times ``dt / 2``.
+
+    Args:
+        state_scale: half-widths of the state box, shape (nx,) (e.g. of the task's sampling box).
+        action_scale: half-widths of the action box, shape (nu,).
+        dt: control period, s.
+        periodic: angle dimensions, shape (nx,).
+        structure: assumed structure (default: none, the paper's model).
+        lwpr_options: keyword arguments of :class:`~rompla.learning.lwpr.LWPR` (``init_D`` etc.).
+    """
+
+    def __init__(
+        self,
+        *,
+        state_scale: np.ndarray,
+        action_scale: np.ndarray,
+        dt: float,
+        periodic: np.ndarray,
+        structure: ModelStructure | None = None,
+        lwpr_options: dict | None = None,
+    ) -> None:
+        self.state_scale = np.asarray(state_scale, dtype=float)
+        self.action_scale = np.asarray(action_scale, dtype=float)
+        for name, scale in (("state_scale", self.state_scale), ("action_scale", self.action_scale)):
+            if scale.ndim != 1 or np.any(~np.isfinite(scale)) or np.any(scale <= 0):
+                raise ValueError(f"{name} must be a finite vector > 0, got {scale}")
+        self.state_dim = self.state_scale.size
+        self.action_dim = self.action_scale.size
+        self.dt = float(dt)
+        self.periodic = np.asarray(periodic, bool)
+        self.structure = structure or ModelStructure()
+        self.structure.check(self.state_dim)
+        self.lwpr_options = dict(lwpr_options or {})
+        self._inputs_idx = self.structure.input_dims(self.state_dim)
+        self._learned = self.structure.learned(self.state_dim)
+        self._kin = np.array(self.structure.kinematic, dtype=int).reshape(-1, 2)
+        self.lwpr_: LWPR | None = None
+
+    @classmethod
+    def for_task(
+        cls,
+        plant: object,
+        task: object,
+        *,
+        structure: ModelStructure | None = None,
+        **lwpr_options: object,
+    ) -> LWPRModel:
+        """A model scaled by ``task``'s sampling box and ``plant``'s action bounds."""
+        return cls(
+            state_scale=(task.sample_high - task.sample_low) / 2,
+            action_scale=(plant.action_high - plant.action_low) / 2,
+            dt=plant.dt,
+            periodic=plant.periodic,
+            structure=structure,
+            lwpr_options=lwpr_options,
+        )
+
+    @property
+    def n_receptive_fields(self) -> int:
+        """Total receptive fields over all outputs (0 before any data)."""
+        return 0 if self.lwpr_ is None else int(sum(self.lwpr_.n_receptive_fields_))
+
+    @property
+    def n_samples_seen(self) -> int:
+        return 0 if self.lwpr_ is None else int(self.lwpr_.n_samples_seen_)
+
+    def _x(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        return np.concatenate([states[:, self._inputs_idx], actions], axis=1)
+
+    def update(self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray) -> LWPRModel:
+        """Learn from transitions, in order: states (T, nx), actions (T, nu), next (T, nx)."""
+        states, actions = check_model_inputs(self, states, actions)
+        next_states = np.asarray(next_states, dtype=float)
+        if next_states.shape != states.shape:
+            raise ValueError(f"next_states must have shape {states.shape}, got {next_states.shape}")
+        check_finite(next_states, "next_states")
+        if states.shape[0] == 0:
+            return self
+        rates = (wrap_angles(next_states - states, self.periodic) / self.dt)[:, self._learned]
+        if self.lwpr_ is None:
+            norm_in = np.concatenate([self.state_scale[self._inputs_idx], self.action_scale])
+            self.lwpr_ = LWPR(
+                norm_in.size,
+                self._learned.size,
+                norm_in=norm_in,
+                norm_out=np.maximum(np.abs(rates).max(axis=0), 1e-6),
+                **self.lwpr_options,
+            )
+        self.lwpr_.partial_fit(self._x(states, actions), rates)
+        return self
+
+    def predict_next(
+        self, states: np.ndarray, actions: np.ndarray, *, return_std: bool = False
+    ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        states, actions = check_model_inputs(self, states, actions)
+        cap = 2 * self.state_scale
+        if self.lwpr_ is None:  # knows nothing: predicts no change, with no confidence
+            nxt = wrap_angles(states, self.periodic)
+            return (nxt, np.broadcast_to(cap, states.shape).copy()) if return_std else nxt
+        rate, rate_std = self.lwpr_.predict(self._x(states, actions), return_std=True)
+        nxt = states.copy()
+        std = np.empty_like(states)
+        nxt[:, self._learned] += self.dt * rate
+        std[:, self._learned] = self.dt * rate_std
+        if self._kin.size:
+            pos, vel = self._kin[:, 0], self._kin[:, 1]
+            nxt[:, pos] += 0.5 * self.dt * (states[:, vel] + nxt[:, vel])
+            std[:, pos] = 0.5 * self.dt * std[:, vel]
+        nxt = wrap_angles(nxt, self.periodic)
+        return (nxt, np.minimum(std, cap)) if return_std else nxt
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the model: LWPR's state to ``path`` (``.npz``) and this wrapper's settings to
+        ``path`` with the suffix ``.json``."""
+        if self.lwpr_ is None:
+            raise ValueError("cannot save an LWPRModel that has seen no data")
+        path = Path(path)
+        self.lwpr_.save(path)
+        meta = {
+            "format_version": 1,
+            "kind": "LWPRModel",
+            "state_scale": self.state_scale.tolist(),
+            "action_scale": self.action_scale.tolist(),
+            "dt": self.dt,
+            "periodic": self.periodic.tolist(),
+            "inputs": None if self.structure.inputs is None else list(self.structure.inputs),
+            "kinematic": [list(p) for p in self.structure.kinematic],
+            "lwpr_options": {k: _plain(v) for k, v in self.lwpr_options.items()},
+        }
+        path.with_suffix(".json").write_text(json.dumps(meta))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> LWPRModel:
+        """Restore a model written by :meth:`save`.
+
+        Raises:
+            FileNotFoundError: either file is missing.
+            ValueError: the files are not an LWPRModel's.
+        """
+        path = Path(path)
+        meta_path = path.with_suffix(".json")
+        if not meta_path.is_file():
+            raise FileNotFoundError(f"LWPRModel settings file not found: {meta_path}")
+        try:
+            meta = json.loads(meta_path.read_text())
+            if meta.get("kind") != "LWPRModel" or meta.get("format_version") != 1:
+                raise ValueError("not an LWPRModel settings file (format 1)")
+            structure = ModelStructure(
+                inputs=None if meta["inputs"] is None else tuple(meta["inputs"]),
+                kinematic=tuple(tuple(p) for p in meta["kinematic"]),
+            )
+            model = cls(
+                state_scale=np.array(meta["state_scale"]),
+                action_scale=np.array(meta["action_scale"]),
+                dt=meta["dt"],
+                periodic=np.array(meta["periodic"], bool),
+                structure=structure,
+                lwpr_options=meta["lwpr_options"],
+            )
+        except (json.JSONDecodeError, KeyError, TypeError) as err:
+            raise ValueError(f"{meta_path} is not an LWPRModel settings file: {err}") from err
+        model.lwpr_ = LWPR.load(path)
+        return model
+
+
+def _plain(value: object) -> object:
+    return value.tolist() if isinstance(value, np.ndarray) else value

@@ -37,6 +37,19 @@ class Logger(Protocol):
     ) -> None:
         """A 2-D animation of the cart-pole: cart positions and pole angles over ``times``."""
 
+    def log_kipla_iteration(
+        self, record: object, plan: object, execution: object, *, task: object, dt: float
+    ) -> None:
+        """One KiPLA iteration: its record, plan (with tree) and open-loop execution."""
+
+    def log_reference(
+        self, times: np.ndarray, raw: np.ndarray, smoothed: np.ndarray, *, task: object
+    ) -> None:
+        """The phase-1 trajectory (T+1, nx) and the smoothed reference made of it (Fig. 6)."""
+
+    def log_phase2_episode(self, episode: object, record: object, *, task: object) -> None:
+        """One phase-2 episode: its summary (tracking MSE, Fig. 15) and its record."""
+
     def close(self) -> None:
         """Flush and close the recording."""
 
@@ -48,6 +61,15 @@ class NullLogger:
         pass
 
     def log_cartpole(self, *args: object, **kwargs: object) -> None:
+        pass
+
+    def log_kipla_iteration(self, *args: object, **kwargs: object) -> None:
+        pass
+
+    def log_reference(self, *args: object, **kwargs: object) -> None:
+        pass
+
+    def log_phase2_episode(self, *args: object, **kwargs: object) -> None:
         pass
 
     def close(self) -> None:

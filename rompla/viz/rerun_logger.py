@@ -8,10 +8,26 @@ from types import TracebackType
 
 import numpy as np
 import rerun as rr
+import rerun.blueprint as rrb
 
-__all__ = ["RerunLogger"]
+__all__ = ["RerunLogger", "split_at_wraps"]
 
 _TIME = "sim_time"
+_ITERATION = "iteration"
+_TREE_COLOR = [90, 140, 220]
+_PLAN_COLOR = [240, 200, 40]  # the paper's yellow planned trajectory
+_EXEC_COLOR = [220, 50, 50]  # and its red executed one
+_WINDOW = 25  # iterations per min/mean/max window of Fig. 14
+
+
+def split_at_wraps(points: np.ndarray, periodic: np.ndarray, *, jump: float = np.pi) -> list:
+    """Break a polyline (T, 2) where a periodic coordinate wraps (jumps by more than ``jump``),
+    so that an angle passing through +-pi is not drawn as a line across the plot."""
+    if len(points) < 2 or not np.any(periodic):
+        return [points]
+    wraps = np.any(np.abs(np.diff(points[:, periodic], axis=0)) > jump, axis=1)
+    cuts = np.flatnonzero(wraps) + 1
+    return [piece for piece in np.split(points, cuts) if len(piece) > 1]
 
 
 class RerunLogger:
@@ -21,13 +37,21 @@ class RerunLogger:
         app_id: the Rerun application id.
         save_path: the ``.rrd`` file to write; parent folders are created.
         spawn: also start a viewer (off by default: runs are headless).
+        projections: pairs of state names to draw trees and trajectories on (default: those of
+            the paper's figures that exist: (theta_dot, x) and (theta, theta_dot); else the
+            first two states).
 
     Raises:
         ValueError: neither a file nor a viewer was asked for.
     """
 
     def __init__(
-        self, app_id: str = "rompla", *, save_path: str | Path | None = None, spawn: bool = False
+        self,
+        app_id: str = "rompla",
+        *,
+        save_path: str | Path | None = None,
+        spawn: bool = False,
+        projections: Sequence[tuple[str, str]] | None = None,
     ) -> None:
         if save_path is None and not spawn:
             raise ValueError(
@@ -40,6 +64,9 @@ class RerunLogger:
         if self.save_path is not None:
             self.save_path.parent.mkdir(parents=True, exist_ok=True)
             self.rec.save(str(self.save_path))
+        self.projections = None if projections is None else [tuple(p) for p in projections]
+        self._final_errors: list[float] = []
+        self._blueprint_sent = False
 
     def __enter__(self) -> RerunLogger:
         return self
@@ -104,6 +131,95 @@ class RerunLogger:
                 f"{path}/pole",
                 rr.LineStrips2D([[[xc, 0.0], tip]], radii=0.02, colors=[[80, 160, 230]]),
             )
+
+    # -- phase 1 ------------------------------------------------------------------------------
+    def _pairs(self, names: Sequence[str]) -> list[tuple[int, int]]:
+        wanted = self.projections or [("theta_dot", "x"), ("theta", "theta_dot")]
+        pairs = [(names.index(a), names.index(b)) for a, b in wanted if a in names and b in names]
+        if self.projections is not None and len(pairs) < len(self.projections):
+            raise ValueError(f"projections {self.projections} name states not in {list(names)}")
+        return pairs or [(0, 1)]
+
+    def _send_blueprint(self, names: Sequence[str], pairs: list[tuple[int, int]]) -> None:
+        views = [
+            rrb.Spatial2DView(origin=f"phase1/projection/{names[i]}-{names[j]}",
+                              name=f"tree: {names[i]} vs {names[j]}")
+            for i, j in pairs
+        ]  # fmt: skip
+        self.rec.send_blueprint(
+            rrb.Blueprint(
+                rrb.Horizontal(
+                    rrb.Vertical(*views),
+                    rrb.Vertical(
+                        rrb.TimeSeriesView(origin="phase1/errors", name="phase 1 errors (Fig. 14)"),
+                        rrb.TimeSeriesView(origin="phase2", name="phase 2 tracking MSE (Fig. 15)"),
+                        rrb.TimeSeriesView(origin="model", name="model size"),
+                    ),
+                    rrb.Vertical(
+                        rrb.TimeSeriesView(origin="plant/state", name="state (Fig. 12)"),
+                        rrb.TimeSeriesView(origin="plant/action", name="action"),
+                        rrb.Spatial2DView(origin="plant/animation", name="cart-pole (Fig. 13)"),
+                    ),
+                )
+            )
+        )
+        self._blueprint_sent = True
+
+    def log_kipla_iteration(
+        self, record: object, plan: object, execution: object, *, task: object, dt: float
+    ) -> None:
+        """The tree, planned (yellow) and executed (red) trajectories, projected on the state
+        pairs, and the error curves, on the ``iteration`` timeline."""
+        names = list(task.state_names)
+        pairs = self._pairs(names)
+        if not self._blueprint_sent:
+            self._send_blueprint(names, pairs)
+        self.rec.set_time(_ITERATION, sequence=int(record.iteration))
+        tree = plan.tree
+        edges = [tree.edge(i) for i in range(1, len(tree))]
+        for i, j in pairs:
+            base = f"phase1/projection/{names[i]}-{names[j]}"
+            periodic = np.asarray(task.periodic)[[i, j]]
+            strips = [s for e in edges for s in split_at_wraps(e[:, [i, j]], periodic)]
+            self.rec.log(f"{base}/tree", rr.LineStrips2D(strips, radii=0.005, colors=_TREE_COLOR))
+            for name, states, color in (
+                ("plan", plan.states, _PLAN_COLOR),
+                ("executed", execution.states, _EXEC_COLOR),
+            ):
+                pieces = split_at_wraps(np.asarray(states)[:, [i, j]], periodic)
+                self.rec.log(f"{base}/{name}", rr.LineStrips2D(pieces, radii=0.02, colors=color))
+        self._log_errors(record)
+
+    def _log_errors(self, record: object) -> None:
+        self.rec.log("phase1/errors/final_error", rr.Scalars(record.final_error))
+        if np.isfinite(record.divergence):
+            self.rec.log("phase1/errors/plan_divergence", rr.Scalars(record.divergence))
+        self.rec.log("phase1/real_interaction_s", rr.Scalars(record.real_interaction_s))
+        self.rec.log("model/receptive_fields", rr.Scalars(record.model_rfs))
+        self._final_errors.append(record.final_error)
+        if len(self._final_errors) % _WINDOW == 0:
+            window = np.array(self._final_errors[-_WINDOW:])
+            for stat in ("min", "mean", "max"):
+                value = float(getattr(window, stat)())
+                self.rec.log(f"phase1/errors/window_{stat}", rr.Scalars(value))
+
+    # -- phase 2 ------------------------------------------------------------------------------
+    def log_reference(
+        self, times: np.ndarray, raw: np.ndarray, smoothed: np.ndarray, *, task: object
+    ) -> None:
+        """The phase-1 trajectory and its smoothed reference, per state, on ``sim_time``."""
+        for k, name in enumerate(task.state_names):
+            self._series(f"reference/raw/{name}", times, raw[:, k], f"{name} (phase 1)")
+            self._series(f"reference/smoothed/{name}", times, smoothed[:, k], f"{name} (smoothed)")
+
+    def log_phase2_episode(self, episode: object, record: object, *, task: object) -> None:
+        """Tracking MSE (Fig. 15), success and model size per episode, on ``episode``."""
+        self.rec.set_time("episode", sequence=int(episode.episode))
+        if np.isfinite(episode.tracking_mse):
+            self.rec.log("phase2/tracking_mse", rr.Scalars(episode.tracking_mse))
+        self.rec.log("phase2/success", rr.Scalars(float(episode.success)))
+        self.rec.log("phase2/act_ms", rr.Scalars(episode.act_ms))
+        self.rec.log("model/receptive_fields", rr.Scalars(episode.model_rfs))
 
     def close(self) -> None:
         """Flush everything to the file or viewer."""

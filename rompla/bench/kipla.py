@@ -1,0 +1,106 @@
+"""``rompla bench kipla``: phase 1 learning from scratch over seeds."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from rompla.kipla import KiPLA
+from rompla.pipeline import new_model
+from rompla.presets import preset
+from rompla.registry import make
+
+__all__ = ["format_table", "run", "run_seed"]
+
+
+def run_seed(
+    task_name: str, seed: int, *, plain: bool = False, max_iterations: int | None = None
+) -> dict:
+    """One KiPLA run from scratch; returns its figures."""
+    plant, task = make(task_name)
+    config = preset(task_name).kipla
+    if max_iterations is not None:
+        config = replace(config, max_iterations=max_iterations)
+    kipla = KiPLA(plant, task, new_model(plant, task, plain=plain), config=config, rng=seed)
+    start = time.perf_counter()
+    kipla.run()
+    wall = time.perf_counter() - start
+    planning = [r.planning_s for r in kipla.history]
+    return {
+        "seed": seed,
+        "success": kipla.solved,
+        "iterations": len(kipla.history),
+        "real_interaction_s": kipla.real_interaction_s,
+        "wall_s": wall,
+        "planning_s_per_iteration": float(np.mean(planning)),
+        "final_rfs": kipla.model.n_receptive_fields,
+    }
+
+
+def _median(runs: list[dict], key: str) -> float:
+    return float(np.median([r[key] for r in runs]))
+
+
+def run(
+    *,
+    task: str = "cartpole-swingup",
+    seeds: int = 10,
+    plain: bool = True,
+    max_iterations: int | None = None,
+) -> dict:
+    """KiPLA with the task's preset model over ``seeds`` seeds, and (``plain``) the paper's plain
+    model beside it."""
+    variants = {"preset": False}
+    if plain and preset(task).structure is not None:
+        variants["plain"] = True
+    result: dict = {"task": task, "seeds": seeds, "variants": {}}
+    for name, is_plain in variants.items():
+        runs = [
+            run_seed(task, s, plain=is_plain, max_iterations=max_iterations) for s in range(seeds)
+        ]
+        result["variants"][name] = {
+            "runs": runs,
+            "successes": sum(r["success"] for r in runs),
+            "median": {
+                k: _median(runs, k)
+                for k in (
+                    "iterations",
+                    "real_interaction_s",
+                    "wall_s",
+                    "planning_s_per_iteration",
+                    "final_rfs",
+                )
+            },
+        }
+    return result
+
+
+def format_table(result: dict) -> str:
+    """Per seed and median, for each model variant."""
+    lines = []
+    columns = (
+        ("seed", 6),
+        ("ok", 3),
+        ("iters", 6),
+        ("real s", 8),
+        ("wall s", 8),
+        ("plan s/it", 10),
+        ("RFs", 6),
+    )
+    head = " ".join(f"{name:>{width}}" for name, width in columns)
+    for name, variant in result["variants"].items():
+        lines += [
+            f"{result['task']}, {name} model: {variant['successes']}/{result['seeds']} solved",
+            head,
+        ]
+        rows = [*variant["runs"], {"seed": "median", "success": "", **variant["median"]}]
+        for r in rows:
+            ok = "" if r["success"] == "" else ("yes" if r["success"] else "no")
+            lines.append(
+                f"{r['seed']!s:>6} {ok:>3} {r['iterations']:>6.0f} {r['real_interaction_s']:>8.1f} "
+                f"{r['wall_s']:>8.1f} {r['planning_s_per_iteration']:>10.2f} {r['final_rfs']:>6.0f}"
+            )
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,114 @@
+"""Checkpoints of learning runs: model, data arrays, history and RNG, written crash-safe.
+
+A checkpoint is a folder.  The model and array files carry the number of the completed step they
+belong to, and ``state.json`` (which names them) is replaced last and atomically, so a run killed at
+any moment leaves a consistent checkpoint of some completed step.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rompla.learning.model import ForwardModel, LWPRModel
+
+__all__ = ["Checkpoint", "load_checkpoint", "save_checkpoint"]
+
+FORMAT_VERSION = 1
+
+
+@dataclass
+class Checkpoint:
+    """What :func:`load_checkpoint` returns."""
+
+    kind: str
+    task: str
+    step: int
+    model: LWPRModel | None  # None: the run had no learned model to save (yet)
+    arrays: dict[str, np.ndarray]
+    rng_state: dict
+    payload: dict
+
+
+def save_checkpoint(
+    directory: str | os.PathLike,
+    *,
+    kind: str,
+    task: str,
+    step: int,
+    model: ForwardModel,
+    arrays: dict[str, np.ndarray],
+    rng: np.random.Generator,
+    payload: dict,
+) -> None:
+    """Write a checkpoint of completed step ``step`` into ``directory``.
+
+    Args:
+        kind: what wrote it (``"kipla"``, ``"phase2"``); checked on load.
+        task: the task's name; checked on load.
+        model: saved when it has learned something (a true model has nothing to save).
+        arrays: named arrays (e.g. the transitions seen so far).
+        rng: the generator whose state continues the run.
+        payload: JSON-ready data (history, configuration).
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    model_file = f"model-{step}.npz" if getattr(model, "n_samples_seen", 0) else None
+    if model_file is not None:
+        model.save(directory / model_file)
+    data_file = f"data-{step}.npz"
+    np.savez(directory / data_file, **arrays)
+    state = {
+        "format_version": FORMAT_VERSION,
+        "kind": kind,
+        "task": task,
+        "step": step,
+        "model_file": model_file,
+        "data_file": data_file,
+        "rng_state": rng.bit_generator.state,
+        "payload": payload,
+    }
+    tmp = directory / "state.json.tmp"
+    tmp.write_text(json.dumps(state, indent=1))
+    os.replace(tmp, directory / "state.json")
+    keep = {data_file, model_file, model_file and model_file.replace(".npz", ".json")}
+    for old in [*directory.glob("model-*"), *directory.glob("data-*")]:
+        if old.name not in keep:
+            old.unlink()
+
+
+def load_checkpoint(directory: str | os.PathLike, *, kind: str, task: str) -> Checkpoint:
+    """Read the checkpoint in ``directory``.
+
+    Raises:
+        FileNotFoundError: no checkpoint there.
+        ValueError: not a checkpoint of ``kind`` for ``task``, or of another format.
+    """
+    directory = Path(directory)
+    state_path = directory / "state.json"
+    if not state_path.is_file():
+        raise FileNotFoundError(f"no {kind} checkpoint (state.json) in {directory}")
+    try:
+        state = json.loads(state_path.read_text())
+        version, found_kind, found_task = state["format_version"], state["kind"], state["task"]
+    except (json.JSONDecodeError, KeyError, TypeError) as err:
+        raise ValueError(f"{state_path} is not a {kind} checkpoint: {err}") from err
+    if version != FORMAT_VERSION or found_kind != kind:
+        raise ValueError(
+            f"{state_path} is a {found_kind!r} checkpoint of format {version}, "
+            f"not {kind!r} of format {FORMAT_VERSION}"
+        )
+    if found_task != task:
+        raise ValueError(f"checkpoint is of task {found_task!r}, not {task!r}")
+    model = None
+    if state["model_file"] is not None:
+        model = LWPRModel.load(directory / state["model_file"])
+    with np.load(directory / state["data_file"]) as f:
+        arrays = {name: f[name] for name in f.files}
+    return Checkpoint(
+        kind, found_task, int(state["step"]), model, arrays, state["rng_state"], state["payload"]
+    )

@@ -1,0 +1,366 @@
+"""KiPLA, phase 1 of RoMPLA: plan with the learned model, execute open loop, learn, repeat.
+
+Each iteration plans from the task's start with the current (at first untrained) forward model,
+executes the plan open loop on the plant until it ends or the plant leaves its valid region, adds
+every valid transition to the model and records what happened.  Learning is finished when the
+plan reaches the goal in the model, the execution ends in the goal region too, and the executed
+trajectory matches the planned one.  Exploration is not explicit: it is what executing an
+immature model's plans does (paper, section V-A).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from rompla.checkpoint import load_checkpoint, save_checkpoint
+from rompla.learning.model import ForwardModel
+from rompla.planning.blind_rrt import BlindRRT, BlindRRTConfig, PlanResult
+from rompla.plant import Plant
+from rompla.task import Task
+from rompla.utils import as_rng
+
+__all__ = [
+    "Execution",
+    "IterationRecord",
+    "KiPLA",
+    "KiPLAConfig",
+    "TransitionBuffer",
+    "execute_open_loop",
+]
+
+
+@dataclass(frozen=True)
+class KiPLAConfig:
+    """Options of the KiPLA loop.
+
+    Attributes:
+        max_iterations: give up after this many plan-execute-learn cycles.
+        match_tolerance: the largest task-metric distance between a planned and an executed
+            state, along the whole run, for the execution to "match" the plan.
+        replay_passes: extra passes of the model over all stored transitions per iteration
+            (0 is the paper's purely online learning).
+        plan_goal_scale: the planner aims at the goal region shrunk by this factor (1 = the
+            task's own); a margin lets a plan whose model is a little off still land the
+            execution inside the task's region.
+        planner: Blind-RRT options.
+    """
+
+    max_iterations: int = 100
+    match_tolerance: float = 0.15
+    replay_passes: int = 0
+    plan_goal_scale: float = 1.0
+    planner: BlindRRTConfig = field(default_factory=BlindRRTConfig)
+
+    def __post_init__(self) -> None:
+        if self.max_iterations < 1:
+            raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if not self.match_tolerance > 0:
+            raise ValueError(f"match_tolerance must be > 0, got {self.match_tolerance}")
+        if self.replay_passes < 0:
+            raise ValueError(f"replay_passes must be >= 0, got {self.replay_passes}")
+        if not 0 < self.plan_goal_scale <= 1:
+            raise ValueError(f"plan_goal_scale must be in (0, 1], got {self.plan_goal_scale}")
+
+
+@dataclass
+class Execution:
+    """An open-loop run on the plant: states (T+1, nx), actions (T, nu), all states valid but
+    perhaps the last (``valid`` is False when the run ended by leaving the valid region)."""
+
+    states: np.ndarray
+    actions: np.ndarray
+    valid: bool
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.actions)
+
+
+def execute_open_loop(plant: Plant, start: np.ndarray, actions: np.ndarray) -> Execution:
+    """Apply ``actions`` (T, nu) from ``start`` until they end or the plant becomes invalid."""
+    states = [plant.reset(start)]
+    valid = True
+    for action in actions:
+        state, valid = plant.step(action)
+        states.append(state)
+        if not valid:
+            break
+    return Execution(np.array(states), np.asarray(actions)[: len(states) - 1], valid)
+
+
+@dataclass
+class TransitionBuffer:
+    """Every real transition seen, in order: states, actions and next states."""
+
+    states: np.ndarray
+    actions: np.ndarray
+    next_states: np.ndarray
+
+    @classmethod
+    def empty(cls, state_dim: int, action_dim: int) -> TransitionBuffer:
+        return cls(np.empty((0, state_dim)), np.empty((0, action_dim)), np.empty((0, state_dim)))
+
+    def __len__(self) -> int:
+        return len(self.states)
+
+    def extend(self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray) -> None:
+        self.states = np.concatenate([self.states, states])
+        self.actions = np.concatenate([self.actions, actions])
+        self.next_states = np.concatenate([self.next_states, next_states])
+
+
+@dataclass
+class IterationRecord:
+    """What one KiPLA iteration did; all times in seconds."""
+
+    iteration: int
+    success: bool
+    plan_reached_goal: bool
+    executed_in_goal: bool
+    explored_randomly: bool
+    final_error: float  # task distance of the executed final state to the goal
+    divergence: float  # largest task distance between planned and executed states
+    plan_steps: int
+    executed_steps: int
+    execution_valid: bool
+    real_interaction_s: float  # cumulative, all iterations so far
+    planning_s: float
+    learning_s: float
+    tree_nodes: int
+    model_rfs: int
+
+
+IterationCallback = Callable[["KiPLA", IterationRecord, PlanResult, Execution], None]
+
+
+class KiPLA:
+    """The kinodynamic planning and model learning loop.
+
+    Args:
+        plant: the real system; only ``reset`` and ``step`` are used.
+        task: start, goal and metric.
+        model: the forward model to plan with and to teach (e.g. an untrained
+            :class:`~rompla.learning.model.LWPRModel`).
+        config: loop and planner options.
+        rng: seed or generator; planning and exploration draw from it.
+        callback: called after every iteration with ``(kipla, record, plan, execution)``.
+        checkpoint_dir: where to save the model, the data and the RNG after every iteration, so
+            that :meth:`resume` continues an interrupted run.
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        task: Task,
+        model: ForwardModel,
+        *,
+        config: KiPLAConfig | None = None,
+        rng: np.random.Generator | int | None = None,
+        callback: IterationCallback | None = None,
+        checkpoint_dir: str | os.PathLike | None = None,
+    ) -> None:
+        if model.state_dim != plant.state_dim or model.action_dim != plant.action_dim:
+            raise ValueError(
+                f"model is for {model.state_dim} states/{model.action_dim} actions, the plant has "
+                f"{plant.state_dim}/{plant.action_dim}"
+            )
+        self.plant = plant
+        self.task = task
+        self.model = model
+        self.config = config or KiPLAConfig()
+        self.rng = as_rng(rng)
+        self.callback = callback
+        self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
+        self.plan_task = replace(task, tolerance=task.tolerance * self.config.plan_goal_scale)
+        self.data = TransitionBuffer.empty(plant.state_dim, plant.action_dim)
+        self.history: list[IterationRecord] = []
+        self.last_plan: PlanResult | None = None
+        self.last_execution: Execution | None = None
+
+    # -- the loop ---------------------------------------------------------------------------
+    @property
+    def solved(self) -> bool:
+        return bool(self.history) and self.history[-1].success
+
+    @property
+    def real_interaction_s(self) -> float:
+        return self.history[-1].real_interaction_s if self.history else 0.0
+
+    def run(self) -> list[IterationRecord]:
+        """Iterate until solved or ``config.max_iterations`` iterations have been made."""
+        while not self.solved and len(self.history) < self.config.max_iterations:
+            self.iteration()
+        return self.history
+
+    def iteration(self) -> IterationRecord:
+        """One plan → execute → learn cycle; checkpoints afterwards when asked to."""
+        start_plan = time.perf_counter()
+        planner = BlindRRT.for_plant(
+            self.model, self.plan_task, self.plant, config=self.config.planner, rng=self.rng
+        )
+        plan = planner.plan(self.task.start)
+        planning_s = time.perf_counter() - start_plan
+
+        explored = plan.actions.shape[0] == 0
+        # An untrained model predicts no motion, so its tree never leaves the start: then the
+        # run is random pushes held like the planner's, which is what teaches the model first.
+        actions = self._random_actions() if explored else plan.actions
+        execution = execute_open_loop(self.plant, self.task.start, actions)
+
+        start_learn = time.perf_counter()
+        self._learn(execution)
+        learning_s = time.perf_counter() - start_learn
+
+        record = self._record(plan, execution, explored, planning_s, learning_s)
+        self.history.append(record)
+        self.last_plan, self.last_execution = plan, execution
+        if self.checkpoint_dir is not None:
+            self.save_checkpoint(self.checkpoint_dir)
+        if self.callback is not None:
+            self.callback(self, record, plan, execution)
+        return record
+
+    def _random_actions(self) -> np.ndarray:
+        hold = max(self.config.planner.holds)
+        blocks = max(1, round(self.task.horizon / self.plant.dt / hold))
+        pushes = self.rng.uniform(
+            self.plant.action_low, self.plant.action_high, (blocks, self.plant.action_dim)
+        )
+        return np.repeat(pushes, hold, axis=0)
+
+    def _learn(self, execution: Execution) -> None:
+        n = execution.n_steps if execution.valid else execution.n_steps - 1
+        if n <= 0:
+            return
+        # The transition into an invalid state is shaped by the rail, not by the free dynamics.
+        states, actions = execution.states[:n], execution.actions[:n]
+        next_states = execution.states[1 : n + 1]
+        self.model.update(states, actions, next_states)
+        self.data.extend(states, actions, next_states)
+        for _ in range(self.config.replay_passes):
+            order = self.rng.permutation(len(self.data))
+            self.model.update(
+                self.data.states[order], self.data.actions[order], self.data.next_states[order]
+            )
+
+    def _record(
+        self,
+        plan: PlanResult,
+        execution: Execution,
+        explored: bool,
+        planning_s: float,
+        learning_s: float,
+    ) -> IterationRecord:
+        final = execution.states[-1]
+        if explored:
+            divergence = float("inf")
+        else:
+            k = len(execution.states)
+            divergence = float(np.max(self.task.distance(execution.states, plan.states[:k])))
+            if k < len(plan.states):  # the run ended early: it cannot match the plan
+                divergence = float("inf")
+        in_goal = bool(self.task.is_goal(final))
+        matched = divergence <= self.config.match_tolerance
+        return IterationRecord(
+            iteration=len(self.history) + 1,
+            success=bool(plan.reached_goal and in_goal and matched and execution.valid),
+            plan_reached_goal=bool(plan.reached_goal),
+            executed_in_goal=in_goal,
+            explored_randomly=explored,
+            final_error=float(self.task.distance(final)),
+            divergence=divergence,
+            plan_steps=int(plan.actions.shape[0]),
+            executed_steps=execution.n_steps,
+            execution_valid=execution.valid,
+            real_interaction_s=self.real_interaction_s + execution.n_steps * self.plant.dt,
+            planning_s=planning_s,
+            learning_s=learning_s,
+            tree_nodes=int(plan.n_nodes),
+            model_rfs=_model_rfs(self.model),
+        )
+
+    # -- results ----------------------------------------------------------------------------
+    def summary(self) -> dict:
+        """A JSON-ready summary: success, iterations, interaction and compute time, per-iteration
+        records (``inf`` divergences are written as null)."""
+        return {
+            "task": self.task.name,
+            "success": self.solved,
+            "iterations": len(self.history),
+            "real_interaction_s": self.real_interaction_s,
+            "wall_s": sum(r.planning_s + r.learning_s for r in self.history),
+            "planning_s_per_iteration": float(np.mean([r.planning_s for r in self.history]))
+            if self.history
+            else 0.0,
+            "model_rfs": _model_rfs(self.model),
+            "transitions": len(self.data),
+            "per_iteration": [_json_record(r) for r in self.history],
+        }
+
+    # -- checkpoints --------------------------------------------------------------------------
+    def save_checkpoint(self, directory: str | os.PathLike) -> None:
+        """Save model, data, history and RNG after the last completed iteration."""
+        save_checkpoint(
+            directory,
+            kind="kipla",
+            task=self.task.name,
+            step=len(self.history),
+            model=self.model,
+            arrays={
+                "states": self.data.states,
+                "actions": self.data.actions,
+                "next_states": self.data.next_states,
+            },
+            rng=self.rng,
+            payload={"history": [asdict(r) for r in self.history]},
+        )
+
+    @classmethod
+    def resume(
+        cls,
+        directory: str | os.PathLike,
+        plant: Plant,
+        task: Task,
+        model: ForwardModel,
+        *,
+        config: KiPLAConfig | None = None,
+        callback: IterationCallback | None = None,
+    ) -> KiPLA:
+        """Continue the run checkpointed in ``directory``.
+
+        ``model`` is used as is when the checkpoint holds no learned model (a run interrupted
+        before any data, or a true model); otherwise it is replaced by the saved one.
+
+        Raises:
+            FileNotFoundError: no checkpoint in ``directory``.
+            ValueError: the checkpoint is of another task or format.
+        """
+        saved = load_checkpoint(directory, kind="kipla", task=task.name)
+        kipla = cls(
+            plant,
+            task,
+            saved.model or model,
+            config=config,
+            rng=0,
+            callback=callback,
+            checkpoint_dir=directory,
+        )
+        kipla.rng.bit_generator.state = saved.rng_state
+        kipla.data = TransitionBuffer(**saved.arrays)
+        kipla.history = [IterationRecord(**r) for r in saved.payload["history"]]
+        return kipla
+
+
+def _model_rfs(model: ForwardModel) -> int:
+    return int(getattr(model, "n_receptive_fields", 0))
+
+
+def _json_record(record: IterationRecord) -> dict:
+    out = asdict(record)
+    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in out.items()}

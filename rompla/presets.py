@@ -1,0 +1,71 @@
+"""Per-task settings of the learners: the numbers that depend on the system, kept in one place."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from rompla.closed_loop import Phase2Config
+from rompla.control.galmpc import GALMPCConfig
+from rompla.kipla import KiPLAConfig
+from rompla.learning.model import ModelStructure
+from rompla.planning.blind_rrt import BlindRRTConfig
+
+__all__ = ["PRESETS", "Preset", "preset"]
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Learner settings for one task.
+
+    Attributes:
+        lwpr: keyword arguments of the forward model's LWPR (``init_D`` in units of the task's
+            sampling half-widths).
+        kipla: the phase-1 loop and planner options.
+        structure: the model structure used unless the paper's plain model is asked for
+            (``None``: the plain model).
+        phase2: closed-loop learning options.
+    """
+
+    lwpr: dict = field(default_factory=dict)
+    kipla: KiPLAConfig = field(default_factory=KiPLAConfig)
+    structure: ModelStructure | None = None
+    phase2: Phase2Config = field(default_factory=Phase2Config)
+
+
+PRESETS: dict[str, Preset] = {
+    "cartpole-swingup": Preset(
+        lwpr={"init_D": 5.0, "init_alpha": 50.0, "w_gen": 0.2, "diag_only": True},
+        kipla=KiPLAConfig(
+            max_iterations=150,
+            match_tolerance=0.15,
+            replay_passes=1,
+            planner=BlindRRTConfig(n_candidates=10, hold_steps=5, max_nodes=2000, goal_bias=0.05),
+        ),
+        # The cart's accelerations do not depend on where it is on the rail (nor, but for the
+        # 0.5 mN friction, on its speed), and positions are integrals of velocities.
+        structure=ModelStructure(inputs=(0, 1), kinematic=((0, 1), (3, 2))),
+        phase2=Phase2Config(
+            max_episodes=20, episode_seconds=10.0, mpc=GALMPCConfig(mode="horizon", K=0.0)
+        ),
+    ),
+    "mountain-car": Preset(
+        lwpr={"init_D": 5.0, "init_alpha": 50.0, "w_gen": 0.2, "diag_only": True},
+        kipla=KiPLAConfig(
+            max_iterations=60,
+            match_tolerance=0.15,
+            replay_passes=1,
+            planner=BlindRRTConfig(n_candidates=10, hold_steps=10, max_nodes=1000, goal_bias=0.05),
+        ),
+        # The flag needs no holding; an episode lasts the task's horizon.
+        phase2=Phase2Config(
+            max_episodes=10,
+            episode_seconds=200.0,
+            mpc=GALMPCConfig(mode="horizon", K=0.0, horizon_blocks=10, block_steps=10),
+        ),
+    ),
+}
+
+
+def preset(task: str) -> Preset:
+    """The preset of ``task`` (the defaults for a task without one)."""
+    return PRESETS.get(task, Preset())

@@ -1,0 +1,201 @@
+"""Phase 2 and the whole pipeline: controllers, closed-loop learning, resume, evaluation."""
+
+import json
+from dataclasses import asdict, replace
+
+import numpy as np
+import pytest
+
+import rompla
+from rompla.closed_loop import (
+    ClosedLoopLearner,
+    Controller,
+    Phase2Config,
+    evaluate,
+    load_controller,
+    make_reference,
+)
+from rompla.control.galmpc import GALMPCConfig
+from rompla.learning.model import LWPRModel, TrueModel
+from rompla.pipeline import learn, load_model
+from rompla.plant import ProcessNoise
+from rompla.presets import preset
+
+TIMING = ("wall_s", "act_ms")
+
+
+@pytest.fixture(scope="module")
+def mountain_car_run(tmp_path_factory):
+    """The whole pipeline on the mountain car, from scratch (small budgets)."""
+    out = tmp_path_factory.mktemp("mc")
+    plant, task = rompla.make("mountain-car")
+    result = learn(plant, task, seed=0, out_dir=out)
+    return out, result
+
+
+def _mc_reference_controller(seed=0):
+    """A mountain-car controller with a model learned from random pushes and a goal reference."""
+    plant, task = rompla.make("mountain-car")
+    rng = np.random.default_rng(seed)
+    states = task.sample(rng, 1500)
+    actions = rng.uniform(-1, 1, (1500, 1))
+    model = LWPRModel.for_task(plant, task, init_D=25.0)
+    model.update(states, actions, plant.transition(states, actions))
+    times = np.arange(3.0)
+    reference = np.linspace(task.start, task.goal, 3)
+    config = replace(preset("mountain-car").phase2.mpc, horizon_blocks=4)
+    return (
+        plant,
+        task,
+        Controller.for_plant(model, plant, task, times, reference, config=config, seed=seed),
+    )
+
+
+def test_pipeline_learns_the_mountain_car(mountain_car_run):
+    out, result = mountain_car_run
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["success"] and result.summary["success"]
+    for key in ("real_interaction_s", "wall_s", "phase1_iterations", "phase2_episodes"):
+        assert summary[key] > 0
+    assert summary["real_interaction_s"] == pytest.approx(
+        summary["phase1_real_interaction_s"] + summary["phase2_real_interaction_s"]
+    )
+    # the learned controller, reloaded, drives the real car to the flag
+    controller = load_controller(out)
+    plant, task = rompla.make("mountain-car")
+    record = rompla.run_episode(controller, plant, task, seconds=200.0)
+    assert record.reached_goal and task.is_goal(record.states[record.states.shape[0] - 1])
+
+
+def test_reference_is_the_smoothed_phase1_run(mountain_car_run):
+    _, result = mountain_car_run
+    execution = result.kipla.last_execution
+    ref = result.controller.reference_states
+    np.testing.assert_array_equal(ref[[0, -1]], execution.states[[0, -1]])
+    assert ref.shape == execution.states.shape
+
+
+def test_reloaded_controller_acts_identically(tmp_path):
+    plant, task, controller = _mc_reference_controller()
+    controller.save(tmp_path / "c")
+    reloaded = Controller.load(tmp_path / "c")
+    a = rompla.run_episode(controller, plant, task, seconds=30.0)
+    b = rompla.run_episode(reloaded, rompla.make("mountain-car")[0], task, seconds=30.0)
+    np.testing.assert_array_equal(a.actions, b.actions)
+    assert reloaded.task.to_dict() == task.to_dict()
+
+
+def test_controller_file_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"controller\.json"):
+        Controller.load(tmp_path)
+    (tmp_path / "controller.json").write_text('{"kind": "other"}')
+    with pytest.raises(ValueError, match="not a rompla controller"):
+        Controller.load(tmp_path)
+    plant, task = rompla.make("mountain-car")
+    true = Controller.for_plant(
+        TrueModel.of_plant(plant), plant, task, np.zeros(1), task.goal[None], config=GALMPCConfig()
+    )
+    with pytest.raises(ValueError, match="LWPRModel"):
+        true.save(tmp_path / "true")
+    with pytest.raises(FileNotFoundError):
+        load_model(tmp_path / "nothing")
+
+
+def _untimed(history):
+    return [{k: v for k, v in asdict(e).items() if k not in TIMING} for e in history]
+
+
+def test_phase2_resume_equals_uninterrupted(tmp_path):
+    config = Phase2Config(
+        max_episodes=3,
+        stable_episodes=3,
+        episode_seconds=40.0,
+        learning_noise=0.1,
+        mpc=_mc_reference_controller()[2].config,
+    )
+    plant, task, controller = _mc_reference_controller(seed=5)
+    full = ClosedLoopLearner(plant, task, controller, config=config, rng=7)
+    full.run()
+
+    plant, task, controller = _mc_reference_controller(seed=5)
+    first = ClosedLoopLearner(
+        plant, task, controller, config=config, rng=7, checkpoint_dir=tmp_path
+    )
+    first.episode()
+    plant2, task2 = rompla.make("mountain-car")
+    resumed = ClosedLoopLearner.resume(tmp_path, plant2, task2, config=config)
+    assert len(resumed.history) == 1
+    resumed.run()
+    assert _untimed(resumed.history) == _untimed(full.history)
+    states = task.sample(0, 20)
+    actions = np.zeros((20, 1))
+    np.testing.assert_array_equal(
+        resumed.model.predict_next(states, actions), full.model.predict_next(states, actions)
+    )
+
+
+def test_phase2_learns_from_every_episode():
+    plant, task, controller = _mc_reference_controller(seed=2)
+    learner = ClosedLoopLearner(
+        plant, task, controller, config=Phase2Config(max_episodes=2, episode_seconds=20.0)
+    )
+    seen = controller.model.n_samples_seen
+    learner.run()
+    steps = sum(e.steps for e in learner.history)
+    assert controller.model.n_samples_seen == seen + steps
+    assert learner.real_interaction_s == pytest.approx(steps * plant.dt)
+
+
+def test_solved_needs_stable_successes():
+    plant, task, controller = _mc_reference_controller()
+    learner = ClosedLoopLearner(plant, task, controller, config=Phase2Config(stable_episodes=2))
+    base = dict(
+        reached_goal=True,
+        balanced=True,
+        valid=True,
+        steps=1,
+        real_interaction_s=1.0,
+        wall_s=0.0,
+        act_ms=0.0,
+        model_rfs=1,
+    )
+    from rompla.closed_loop import EpisodeSummary
+
+    learner.history = [
+        EpisodeSummary(1, True, tracking_mse=0.1, **base),
+        EpisodeSummary(2, True, tracking_mse=0.5, **base),
+    ]
+    assert not learner.solved  # 0.5 is not within 50 % of the mean 0.3
+    learner.history.append(EpisodeSummary(3, True, tracking_mse=0.45, **base))
+    assert learner.solved
+    learner.history.append(EpisodeSummary(4, False, tracking_mse=0.45, **base))
+    assert not learner.solved
+
+
+def test_evaluate_counts_successes(mountain_car_run):
+    out, _ = mountain_car_run
+    controller = load_controller(out)
+    _, task = rompla.make("mountain-car")
+
+    def make_plant(seed):
+        return rompla.make("mountain-car", noise=ProcessNoise(force_std=0.05), rng=seed)[0]
+
+    result = evaluate(controller, make_plant, task, episodes=3, seconds=200.0, seed=1)
+    assert result["episodes"] == 3
+    assert result["success_rate"] in (0.0, 1 / 3, 2 / 3, 1.0)
+    assert result["success_rate"] <= result["reached_goal_rate"]
+
+
+def test_bad_phase2_config():
+    with pytest.raises(ValueError):
+        Phase2Config(max_episodes=0)
+    with pytest.raises(ValueError):
+        Phase2Config(learning_noise=-1.0)
+
+
+def test_make_reference_keeps_the_ends(cartpole):
+    _, task = cartpole
+    times = 0.02 * np.arange(50)
+    states = np.cumsum(np.random.default_rng(0).normal(0, 0.05, (50, 4)), axis=0)
+    ref = make_reference(times, states, task)
+    np.testing.assert_array_equal(ref[[0, -1]], states[[0, -1]])

@@ -1,0 +1,177 @@
+"""KiPLA: learning the mountain car from scratch, records, checkpoints and resume."""
+
+import json
+from dataclasses import asdict, replace
+
+import numpy as np
+import pytest
+
+import rompla
+from rompla.kipla import KiPLA, KiPLAConfig, execute_open_loop
+from rompla.learning.model import LWPRModel, TrueModel
+from rompla.mountain_car import MountainCarParams, MountainCarPlant
+from rompla.pipeline import learn_phase1
+from rompla.planning.blind_rrt import BlindRRTConfig
+from rompla.presets import preset
+
+TIMING = ("planning_s", "learning_s")
+
+
+def _config(**kwargs):
+    return replace(preset("mountain-car").kipla, **kwargs)
+
+
+def _new(seed=0, **kwargs):
+    plant, task = rompla.make("mountain-car")
+    model = LWPRModel.for_task(plant, task, **preset("mountain-car").lwpr)
+    return KiPLA(plant, task, model, config=_config(**kwargs), rng=seed)
+
+
+def _untimed(history):
+    return [{k: v for k, v in asdict(r).items() if k not in TIMING} for r in history]
+
+
+def test_learns_the_mountain_car_from_scratch():
+    kipla = _new(seed=0, max_iterations=40)
+    history = kipla.run()
+    assert kipla.solved, [(r.final_error, r.divergence) for r in history]
+    assert history[0].explored_randomly  # an untrained model plans nothing
+    last = history[-1]
+    assert last.plan_reached_goal and last.executed_in_goal
+    assert last.divergence <= kipla.config.match_tolerance
+    # the solved plan, replayed open loop on a fresh plant, reaches the flag
+    plant, task = rompla.make("mountain-car")
+    replay = execute_open_loop(plant, task.start, kipla.last_plan.actions)
+    assert task.is_goal(replay.states[-1])
+    np.testing.assert_allclose(replay.states, kipla.last_execution.states)
+    # interaction is counted: every executed control period of every iteration
+    steps = sum(r.executed_steps for r in history)
+    assert last.real_interaction_s == pytest.approx(steps * plant.dt)
+    assert len(kipla.data) <= steps and kipla.model.n_samples_seen >= len(kipla.data)
+
+
+def test_with_the_true_model_the_first_plan_succeeds():
+    plant, task = rompla.make("mountain-car")
+    kipla = KiPLA(plant, task, TrueModel.of_plant(plant), config=_config(max_iterations=3), rng=1)
+    kipla.run()
+    assert kipla.solved and len(kipla.history) == 1
+    assert kipla.history[0].divergence < 1e-9
+
+
+def test_a_plan_that_execution_does_not_follow_is_no_success():
+    """A model of a stronger car plans to the flag; the real, weaker car cannot follow."""
+    plant, task = rompla.make("mountain-car")
+    strong = MountainCarPlant(MountainCarParams(power=0.003))
+    model = TrueModel.of_plant(strong)
+    kipla = KiPLA(plant, task, model, config=_config(max_iterations=2), rng=2)
+    record = kipla.iteration()
+    assert record.plan_reached_goal
+    assert not record.success and record.divergence > kipla.config.match_tolerance
+
+
+def test_same_seed_same_run():
+    a, b = _new(seed=3, max_iterations=4), _new(seed=3, max_iterations=4)
+    assert _untimed(a.run()) == _untimed(b.run())
+    states = a.task.sample(0, 50)
+    actions = np.zeros((50, 1))
+    np.testing.assert_array_equal(
+        a.model.predict_next(states, actions), b.model.predict_next(states, actions)
+    )
+
+
+def test_resume_after_interruption_equals_an_uninterrupted_run(tmp_path):
+    full = _new(seed=4, max_iterations=6)
+    full.run()
+
+    class Interrupt(Exception):
+        pass
+
+    plant, task = rompla.make("mountain-car")
+    model = LWPRModel.for_task(plant, task, **preset("mountain-car").lwpr)
+    broken = KiPLA(
+        plant, task, model, config=_config(max_iterations=6), rng=4, checkpoint_dir=tmp_path
+    )
+    broken.iteration()
+    broken.iteration()
+    real_step = plant.step
+    calls = {"n": 0}
+
+    def failing_step(action):
+        calls["n"] += 1
+        if calls["n"] > 10:  # killed in the middle of the third execution
+            raise Interrupt
+        return real_step(action)
+
+    plant.step = failing_step
+    with pytest.raises(Interrupt):
+        broken.iteration()
+    saved = json.loads((tmp_path / "state.json").read_text())
+    assert saved["step"] == 2
+
+    plant2, task2 = rompla.make("mountain-car")
+    resumed = KiPLA.resume(
+        tmp_path, plant2, task2, LWPRModel.for_task(plant2, task2), config=_config(max_iterations=6)
+    )
+    assert len(resumed.history) == 2
+    resumed.run()
+    assert _untimed(resumed.history) == _untimed(full.history)
+    np.testing.assert_array_equal(resumed.data.states, full.data.states)
+    states = task.sample(1, 100)
+    actions = np.random.default_rng(0).uniform(-1, 1, (100, 1))
+    np.testing.assert_array_equal(
+        resumed.model.predict_next(states, actions), full.model.predict_next(states, actions)
+    )
+
+
+def test_resume_errors(tmp_path):
+    plant, task = rompla.make("mountain-car")
+    with pytest.raises(FileNotFoundError, match=r"state\.json"):
+        KiPLA.resume(tmp_path, plant, task, TrueModel.of_plant(plant))
+    (tmp_path / "state.json").write_text("{not json")
+    with pytest.raises(ValueError, match="not a kipla checkpoint"):
+        KiPLA.resume(tmp_path, plant, task, TrueModel.of_plant(plant))
+    cart, cart_task = rompla.make("cartpole-swingup")
+    kipla = KiPLA(
+        plant,
+        task,
+        TrueModel.of_plant(plant),
+        config=_config(max_iterations=1),
+        rng=0,
+        checkpoint_dir=tmp_path,
+    )
+    kipla.run()
+    with pytest.raises(ValueError, match="of task 'mountain-car'"):
+        KiPLA.resume(tmp_path, cart, cart_task, TrueModel.cartpole(cart))
+
+
+def test_learn_phase1_writes_phase1_json(tmp_path):
+    plant, task = rompla.make("mountain-car")
+    kipla = learn_phase1(plant, task, seed=0, out_dir=tmp_path, config=_config(max_iterations=40))
+    summary = json.loads((tmp_path / "phase1.json").read_text())
+    for key in (
+        "success",
+        "iterations",
+        "real_interaction_s",
+        "wall_s",
+        "model_rfs",
+        "per_iteration",
+    ):
+        assert key in summary
+    assert summary["success"] == kipla.solved
+    assert summary["iterations"] == len(summary["per_iteration"]) == len(kipla.history)
+
+
+def test_model_and_plant_must_agree():
+    plant, _ = rompla.make("mountain-car")
+    cart, task = rompla.make("cartpole-swingup")
+    with pytest.raises(ValueError, match="model is for"):
+        KiPLA(cart, task, TrueModel.of_plant(plant))
+
+
+def test_bad_config():
+    with pytest.raises(ValueError, match="max_iterations"):
+        KiPLAConfig(max_iterations=0)
+    with pytest.raises(ValueError, match="match_tolerance"):
+        KiPLAConfig(match_tolerance=0.0)
+    with pytest.raises(ValueError):
+        BlindRRTConfig(n_candidates=0)

@@ -1,0 +1,124 @@
+"""Forward models: the LWPR wrapper and the true-model stand-ins."""
+
+import numpy as np
+import pytest
+
+import rompla
+from rompla.learning.model import ForwardModel, LWPRModel, ModelStructure, TrueModel
+
+
+@pytest.fixture
+def cart_data(cartpole, rng):
+    plant, task = cartpole
+    states = task.sample(rng, 3000)
+    states[:, 3] *= 0.8
+    actions = rng.uniform(-10, 10, (3000, 1))
+    truth = TrueModel.cartpole(plant)
+    return plant, task, states, actions, truth.predict_next(states, actions)
+
+
+def test_true_models_agree(cartpole, rng):
+    plant, task = cartpole
+    states = task.sample(rng, 50)
+    states[:, 3] = 0.0
+    actions = rng.uniform(-10, 10, (50, 1))
+    eq, sim = TrueModel.cartpole(plant), TrueModel.of_plant(plant)
+    assert isinstance(eq, ForwardModel) and isinstance(sim, ForwardModel)
+    diff = task.difference(eq.predict_next(states, actions), sim.predict_next(states, actions))
+    # one control period: MuJoCo's soft Coulomb friction vs sgn(x_dot), ~1e-5 (test_cartpole_model)
+    assert np.abs(diff).max() < 1e-4
+    _, std = eq.predict_next(states, actions, return_std=True)
+    assert np.all(std == 0)
+
+
+def test_untrained_model_predicts_no_change_with_no_confidence(cartpole):
+    plant, task = cartpole
+    model = LWPRModel.for_task(plant, task)
+    nxt, std = model.predict_next(task.start[None], np.zeros((1, 1)), return_std=True)
+    np.testing.assert_array_equal(nxt, task.start[None])
+    np.testing.assert_array_equal(std[0], task.sample_high - task.sample_low)
+
+
+@pytest.mark.parametrize(
+    "structure",
+    [None, ModelStructure(inputs=(0, 1), kinematic=((0, 1), (3, 2)))],
+    ids=["paper", "structured"],
+)
+def test_learns_cartpole_transitions(cart_data, structure):
+    plant, task, states, actions, nxt = cart_data
+    model = LWPRModel.for_task(plant, task, structure=structure, init_D=5.0, w_gen=0.2)
+    model.update(states[:2500], actions[:2500], nxt[:2500])
+    pred, std = model.predict_next(states[2500:], actions[2500:], return_std=True)
+    err = np.abs(task.difference(pred, nxt[2500:]))
+    step = np.abs(task.difference(nxt[2500:], states[2500:]))
+    # from 2,500 random samples in 5-D the one-step error is a fraction of the one-step change
+    assert np.all(np.median(err, axis=0) < 0.35 * np.median(step, axis=0))
+    assert np.all(std > 0) and np.all(np.isfinite(std))
+
+
+def test_structure_integrates_positions_and_ignores_dropped_inputs(cart_data):
+    plant, task, states, actions, nxt = cart_data
+    structure = ModelStructure(inputs=(0, 1), kinematic=((0, 1), (3, 2)))
+    model = LWPRModel.for_task(plant, task, structure=structure).update(states, actions, nxt)
+    assert model.lwpr_.n_in == 3 and model.lwpr_.n_out == 2
+    pred = model.predict_next(states[:20], actions[:20])
+    expected_x = states[:20, 3] + 0.5 * plant.dt * (states[:20, 2] + pred[:, 2])
+    np.testing.assert_allclose(pred[:, 3], expected_x, rtol=0, atol=1e-12)
+    moved = states[:20].copy()
+    moved[:, 3] += 0.5  # the cart elsewhere on the rail: same accelerations
+    again = model.predict_next(moved, actions[:20])
+    np.testing.assert_allclose(again[:, 2] - moved[:, 2], pred[:, 2] - states[:20, 2], atol=1e-12)
+
+
+def test_save_load_round_trip(cart_data, tmp_path):
+    plant, task, states, actions, nxt = cart_data
+    structure = ModelStructure(kinematic=((0, 1),))
+    model = LWPRModel.for_task(plant, task, structure=structure, init_D=4.0)
+    model.update(states[:500], actions[:500], nxt[:500])
+    model.save(tmp_path / "m.npz")
+    loaded = LWPRModel.load(tmp_path / "m.npz")
+    a = model.predict_next(states[500:600], actions[500:600], return_std=True)
+    b = loaded.predict_next(states[500:600], actions[500:600], return_std=True)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    assert loaded.structure == structure and loaded.lwpr_options["init_D"] == 4.0
+    (tmp_path / "m.json").unlink()
+    with pytest.raises(FileNotFoundError, match="settings"):
+        LWPRModel.load(tmp_path / "m.npz")
+    (tmp_path / "m.json").write_text('{"kind": "other"}')
+    with pytest.raises(ValueError, match="not an LWPRModel"):
+        LWPRModel.load(tmp_path / "m.npz")
+    with pytest.raises(ValueError, match="no data"):
+        LWPRModel.for_task(plant, task).save(tmp_path / "empty.npz")
+
+
+def test_bad_inputs(cartpole):
+    plant, task = cartpole
+    model = LWPRModel.for_task(plant, task)
+    with pytest.raises(ValueError, match=r"shape \(N, 4\)"):
+        model.predict_next(np.zeros((2, 3)), np.zeros((2, 1)))
+    with pytest.raises(ValueError, match="actions must have shape"):
+        model.predict_next(np.zeros((2, 4)), np.zeros((3, 1)))
+    with pytest.raises(ValueError, match="finite"):
+        model.update(np.full((2, 4), np.nan), np.zeros((2, 1)), np.zeros((2, 4)))
+    with pytest.raises(ValueError, match="next_states"):
+        model.update(np.zeros((2, 4)), np.zeros((2, 1)), np.zeros((3, 4)))
+    with pytest.raises(ValueError, match="does not fit"):
+        LWPRModel.for_task(plant, task, structure=ModelStructure(inputs=(7,)))
+    with pytest.raises(ValueError, match="state_scale"):
+        LWPRModel(state_scale=[1.0, 0.0], action_scale=[1.0], dt=0.1, periodic=[False, False])
+
+
+def test_mountain_car_model_on_the_registry_plant():
+    plant, task = rompla.make("mountain-car")
+    rng = np.random.default_rng(0)
+    states = task.sample(rng, 2000)
+    actions = rng.uniform(-1, 1, (2000, 1))
+    nxt = plant.transition(states, actions)
+    # cos(3 p) spans 1.5 periods of the road: narrow receptive fields, a few passes
+    model = LWPRModel.for_task(plant, task, init_D=25.0)
+    for _ in range(4):
+        model.update(states, actions, nxt)
+    err = np.abs(model.predict_next(states[:200], actions[:200]) - nxt[:200])
+    change = np.abs(nxt[:200] - states[:200])
+    assert np.median(err[:, 1]) < 0.25 * np.median(change[:, 1])
