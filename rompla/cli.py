@@ -164,6 +164,15 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_plot(args: argparse.Namespace) -> int:
+    """PNG figures of a run."""
+    from rompla.viz.plots import plot_run
+
+    for path in plot_run(args.run_dir, out_dir=args.out):
+        print(f"wrote {path}")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "plant":
         from rompla.bench import plant as bench
@@ -246,6 +255,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="PATH", help="also write the result as JSON")
     p.set_defaults(run=_cmd_eval)
+
+    p = sub.add_parser("plot", help="PNG figures of a `rompla learn` run (needs matplotlib)")
+    p.add_argument("run_dir", metavar="DIR", help="a `rompla learn` output folder")
+    p.add_argument("--out", metavar="DIR", help="where to write the PNGs (default: DIR)")
+    p.set_defaults(run=_cmd_plot)
 
     p = sub.add_parser("bench", help="benchmarks: plant, lwpr, kipla, planner")
     p.add_argument("what", choices=["plant", "lwpr", "kipla", "planner"])

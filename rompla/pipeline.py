@@ -147,7 +147,28 @@ def learn_phase1(
         write_json(Path(out_dir) / "phase1.json", kipla.summary())
     if kipla.last_execution is not None:
         log_execution(logger, plant, kipla.last_execution.states, kipla.last_execution.actions)
+        if out_dir is not None:
+            save_last_plan(Path(out_dir) / "phase1_last.npz", kipla)
     return kipla
+
+
+def save_last_plan(path: Path, kipla: KiPLA) -> None:
+    """The last iteration's tree, plan and execution, for ``rompla plot``."""
+    plan, execution = kipla.last_plan, kipla.last_execution
+    tree = plan.tree
+    np.savez(
+        path,
+        tree_states=tree.states,
+        tree_parents=tree.parents,
+        tree_edge_steps=tree.edge_steps,
+        tree_edge_states=tree.edge_states,
+        plan_states=plan.states,
+        executed_states=execution.states,
+        executed_actions=execution.actions,
+        dt=kipla.plant.dt,
+        state_names=np.array(kipla.task.state_names),
+        periodic=kipla.task.periodic,
+    )
 
 
 def log_execution(logger: Logger, plant: Plant, states: np.ndarray, actions: np.ndarray) -> None:

@@ -7,7 +7,7 @@ from typing import Protocol
 
 import numpy as np
 
-__all__ = ["Logger", "NullLogger"]
+__all__ = ["Logger", "NullLogger", "split_at_wraps"]
 
 
 class Logger(Protocol):
@@ -74,3 +74,13 @@ class NullLogger:
 
     def close(self) -> None:
         pass
+
+
+def split_at_wraps(points: np.ndarray, periodic: np.ndarray, *, jump: float = np.pi) -> list:
+    """Break a polyline (T, 2) where a periodic coordinate wraps (jumps by more than ``jump``),
+    so that an angle passing through +-pi is not drawn as a line across the plot."""
+    if len(points) < 2 or not np.any(periodic):
+        return [points]
+    wraps = np.any(np.abs(np.diff(points[:, periodic], axis=0)) > jump, axis=1)
+    cuts = np.flatnonzero(wraps) + 1
+    return [piece for piece in np.split(points, cuts) if len(piece) > 1]

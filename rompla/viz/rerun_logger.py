@@ -10,7 +10,9 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-__all__ = ["RerunLogger", "split_at_wraps"]
+from rompla.viz.logger import split_at_wraps
+
+__all__ = ["RerunLogger"]
 
 _TIME = "sim_time"
 _ITERATION = "iteration"
@@ -18,16 +20,6 @@ _TREE_COLOR = [90, 140, 220]
 _PLAN_COLOR = [240, 200, 40]  # the paper's yellow planned trajectory
 _EXEC_COLOR = [220, 50, 50]  # and its red executed one
 _WINDOW = 25  # iterations per min/mean/max window of Fig. 14
-
-
-def split_at_wraps(points: np.ndarray, periodic: np.ndarray, *, jump: float = np.pi) -> list:
-    """Break a polyline (T, 2) where a periodic coordinate wraps (jumps by more than ``jump``),
-    so that an angle passing through +-pi is not drawn as a line across the plot."""
-    if len(points) < 2 or not np.any(periodic):
-        return [points]
-    wraps = np.any(np.abs(np.diff(points[:, periodic], axis=0)) > jump, axis=1)
-    cuts = np.flatnonzero(wraps) + 1
-    return [piece for piece in np.split(points, cuts) if len(piece) > 1]
 
 
 class RerunLogger:
