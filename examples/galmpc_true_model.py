@@ -88,7 +88,7 @@ def evaluate(
     }
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=1, help="episodes per mode and noise")
     parser.add_argument("--seconds", type=float, default=10.0, help="episode length, s")
@@ -105,6 +105,7 @@ def main(argv: list[str] | None = None) -> None:
     times, states = make_reference(seed=args.seed)
     end = np.round(states[-1], 3)
     print(f"reference: {len(times)} points over {times[-1]:.2f} s, ends at {end}")
+    results: dict = {}
     for mode in args.modes:
         for force_std in args.noise:
             stats = evaluate(
@@ -120,6 +121,8 @@ def main(argv: list[str] | None = None) -> None:
                 f"reached goal {stats['reached_rate']:.2f}  "
                 f"tracking MSE {stats['tracking_mse']:.4f}  {stats['us_per_act']:.0f} us/act"
             )
+            results.setdefault(mode, {})[force_std] = stats
+    return results
 
 
 if __name__ == "__main__":

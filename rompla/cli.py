@@ -10,7 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["main"]
+__all__ = ["NOT_SOLVED", "main"]
+
+# Exit status of a learning run that ended without solving the task (a crash exits with 1, bad
+# input with 2), so scripts can tell "did not learn" from "broke".
+NOT_SOLVED = 3
 
 
 def _write_json(path: str | None, payload: dict) -> None:
@@ -132,7 +136,7 @@ def _cmd_learn(args: argparse.Namespace) -> int:
     )
     if args.record:
         print(f"recorded {args.record}")
-    return 0 if summary["success"] else 1
+    return 0 if summary["success"] else NOT_SOLVED
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:

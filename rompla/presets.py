@@ -39,13 +39,25 @@ PRESETS: dict[str, Preset] = {
             max_iterations=150,
             match_tolerance=0.15,
             replay_passes=1,
-            planner=BlindRRTConfig(n_candidates=10, hold_steps=5, max_nodes=2000, goal_bias=0.05),
+            # Goal-biased selection aims at a random point of the goal box, not its centre, and
+            # 16 expansions share each model call (see `rompla bench planner`).
+            planner=BlindRRTConfig(
+                n_candidates=10,
+                hold_steps=5,
+                max_nodes=4000,
+                goal_bias=0.2,
+                goal_region=True,
+                batch_size=16,
+            ),
         ),
         # The cart's accelerations do not depend on where it is on the rail (nor, but for the
         # 0.5 mN friction, on its speed), and positions are integrals of velocities.
         structure=ModelStructure(inputs=(0, 1), kinematic=((0, 1), (3, 2))),
         phase2=Phase2Config(
-            max_episodes=20, episode_seconds=10.0, mpc=GALMPCConfig(mode="horizon", K=0.0)
+            max_episodes=20,
+            episode_seconds=10.0,
+            learning_noise=1.0,
+            mpc=GALMPCConfig(mode="horizon", K=0.0),
         ),
     ),
     "mountain-car": Preset(

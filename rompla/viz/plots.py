@@ -101,7 +101,11 @@ def _trees(plt, data: dict, out: Path) -> list[Path]:
 
 def _states(plt, data: dict, out: Path) -> Path:
     names = [str(n) for n in data["state_names"]]
-    executed, planned = data["executed_states"], data["plan_states"]
+    periodic = data["periodic"].astype(bool)
+    # Angles unwrapped along time, so that a swing through +-pi is no jump.
+    executed, planned = (np.array(data[k]) for k in ("executed_states", "plan_states"))
+    for series in (executed, planned):
+        series[:, periodic] = np.unwrap(series[:, periodic], axis=0)
     dt = float(data["dt"])
     fig, axes = plt.subplots(len(names) + 1, 1, figsize=(7, 1.8 * (len(names) + 1)), sharex=True)
     for k, name in enumerate(names):

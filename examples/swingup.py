@@ -1,0 +1,69 @@
+"""The whole RoMPLA pipeline on the cart-pole swing-up, from scratch.
+
+Phase 1 (KiPLA) learns an LWPR model and an open-loop swing-up; phase 2 smooths it and learns a
+GAL-MPC controller around it; the controller is then evaluated under force noise.
+
+Usage::
+
+    python examples/swingup.py --seed 0 --out runs/swingup --save runs/swingup/run.rrd
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+
+import rompla
+from rompla.presets import preset
+from rompla.viz import NullLogger
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", help="output folder (controller, metrics)")
+    parser.add_argument("--save", metavar="PATH", help="record to this .rrd file")
+    parser.add_argument("--iterations", type=int, help="phase-1 iteration budget")
+    parser.add_argument("--episodes", type=int, help="phase-2 episode budget")
+    parser.add_argument("--eval-episodes", type=int, default=10)
+    args = parser.parse_args(argv)
+
+    plant, task = rompla.make("cartpole-swingup")
+    settings = preset(task.name)
+    phase1, phase2 = settings.kipla, settings.phase2
+    if args.iterations:
+        phase1 = replace(phase1, max_iterations=args.iterations)
+    if args.episodes:
+        phase2 = replace(phase2, max_episodes=args.episodes)
+    if args.save:
+        from rompla.viz.rerun_logger import RerunLogger
+
+        logger = RerunLogger("rompla-swingup", save_path=args.save)
+    else:
+        logger = NullLogger()
+    try:
+        result = rompla.learn(
+            plant,
+            task,
+            phase1=phase1,
+            phase2=phase2,
+            seed=args.seed,
+            out_dir=args.out,
+            logger=logger,
+        )
+    finally:
+        logger.close()
+    print(result.summary)
+    if result.controller is None:
+        return result.summary
+
+    def noisy_plant(seed: int) -> rompla.Plant:
+        return rompla.make(task.name, noise=rompla.ProcessNoise(force_std=1.0), rng=seed)[0]
+
+    scores = rompla.evaluate(result.controller, noisy_plant, task, episodes=args.eval_episodes)
+    print(f"under 1 N force noise: {scores}")
+    return {**result.summary, "eval": scores}
+
+
+if __name__ == "__main__":
+    main()
