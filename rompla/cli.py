@@ -194,6 +194,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             seeds=args.seeds or 10,
             max_iterations=args.max_iterations,
         )
+    elif args.what == "closed-loop":
+        from rompla.bench import closed_loop as bench
+
+        result = bench.run(
+            task=args.task or "cartpole-swingup", seeds=args.seeds or 3, episodes=args.episodes
+        )
     else:
         from rompla.bench import planner as bench
 
@@ -265,12 +271,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="where to write the PNGs (default: DIR)")
     p.set_defaults(run=_cmd_plot)
 
-    p = sub.add_parser("bench", help="benchmarks: plant, lwpr, kipla, planner")
-    p.add_argument("what", choices=["plant", "lwpr", "kipla", "planner"])
+    p = sub.add_parser("bench", help="benchmarks: plant, lwpr, kipla, planner, closed-loop")
+    p.add_argument("what", choices=["plant", "lwpr", "kipla", "planner", "closed-loop"])
     p.add_argument("--task", help="task to measure (plant, kipla; default cartpole-swingup)")
     p.add_argument("--seeds", type=int, help="seeds (lwpr: 5, kipla: 10)")
     p.add_argument("--max-iterations", type=int, help="kipla: override the iteration budget")
     p.add_argument("--trials", type=int, default=20, help="planner: trials per planner")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=100,
+        help="closed-loop: evaluation episodes per noise level and mode",
+    )
     p.add_argument("--time-limit", type=float, default=10.0, help="planner: seconds per trial")
     p.add_argument("--quick", action="store_true", help="lwpr: a reduced run (smoke test)")
     p.add_argument("--json", metavar="PATH", help="also write the figures as JSON")

@@ -20,9 +20,10 @@ import numpy as np
 
 from rompla.checkpoint import load_checkpoint, save_checkpoint
 from rompla.control.galmpc import GALMPC, EpisodeRecord, GALMPCConfig, run_episode
+from rompla.kipla import TransitionBuffer
 from rompla.learning.model import ForwardModel, LWPRModel
 from rompla.planning.smoothing import smooth
-from rompla.plant import Plant, ProcessNoise
+from rompla.plant import Plant, ProcessNoise, plant_bounds
 from rompla.task import Task
 from rompla.utils import as_rng
 
@@ -109,12 +110,9 @@ class Controller:
             task,
             reference_times,
             reference_states,
-            action_low=plant.action_low,
-            action_high=plant.action_high,
-            valid_low=plant.state_low,
-            valid_high=plant.state_high,
             config=config,
             seed=seed,
+            **plant_bounds(plant),
         )
 
     @property
@@ -217,6 +215,8 @@ class Phase2Config:
         mse_rtol: see ``stable_episodes``.
         learning_noise: force-disturbance std during learning episodes (the plant's units);
             0 learns in the nominal system.
+        replay_passes: extra passes of the model over all phase-2 transitions after each
+            episode (LWPR's local regressions converge over several passes).
         smoothing_order: polynomial order of the reference (default: the paper's 80 % rule).
         mpc: GAL-MPC options.
     """
@@ -226,6 +226,7 @@ class Phase2Config:
     stable_episodes: int = 3
     mse_rtol: float = 0.5
     learning_noise: float = 0.0
+    replay_passes: int = 0
     smoothing_order: int | None = None
     mpc: GALMPCConfig = field(default_factory=GALMPCConfig)
 
@@ -234,6 +235,8 @@ class Phase2Config:
             raise ValueError("max_episodes and stable_episodes must be >= 1")
         if not self.episode_seconds > 0 or not self.mse_rtol > 0 or self.learning_noise < 0:
             raise ValueError("need episode_seconds > 0, mse_rtol > 0 and learning_noise >= 0")
+        if self.replay_passes < 0:
+            raise ValueError(f"replay_passes must be >= 0, got {self.replay_passes}")
 
 
 @dataclass
@@ -287,6 +290,7 @@ class ClosedLoopLearner:
         self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
         self.history: list[EpisodeSummary] = []
         self.last_record: EpisodeRecord | None = None
+        self.data = TransitionBuffer.empty(plant.state_dim, plant.action_dim)
 
     @property
     def model(self) -> ForwardModel:
@@ -323,7 +327,10 @@ class ClosedLoopLearner:
         control_s = time.perf_counter() - start
         n = len(record.actions) if record.valid else len(record.actions) - 1
         if n > 0:
-            self.model.update(record.states[:n], record.actions[:n], record.states[1 : n + 1])
+            transitions = (record.states[:n], record.actions[:n], record.states[1 : n + 1])
+            self.model.update(*transitions)
+            self.data.extend(*transitions)
+            self.data.replay(self.model, self.config.replay_passes, self.rng)
         summary = EpisodeSummary(
             episode=len(self.history) + 1,
             success=record.success,
@@ -365,6 +372,7 @@ class ClosedLoopLearner:
             arrays={
                 "reference_times": self.controller.reference_times,
                 "reference_states": self.controller.reference_states,
+                **self.data.arrays(),
             },
             rng=self.rng,
             payload={
@@ -414,6 +422,7 @@ class ClosedLoopLearner:
         )
         learner.rng.bit_generator.state = saved.rng_state
         learner.history = [EpisodeSummary(**e) for e in saved.payload["history"]]
+        learner.data = TransitionBuffer.from_arrays(saved.arrays)
         return learner
 
 

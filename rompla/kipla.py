@@ -114,6 +114,20 @@ class TransitionBuffer:
         self.actions = np.concatenate([self.actions, actions])
         self.next_states = np.concatenate([self.next_states, next_states])
 
+    def replay(self, model: ForwardModel, passes: int, rng: np.random.Generator) -> None:
+        """``passes`` more passes of ``model`` over every transition, each in a random order."""
+        for _ in range(passes):
+            order = rng.permutation(len(self))
+            model.update(self.states[order], self.actions[order], self.next_states[order])
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The buffer as named arrays (for checkpoints); :meth:`from_arrays` inverts it."""
+        return {"states": self.states, "actions": self.actions, "next_states": self.next_states}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> TransitionBuffer:
+        return cls(arrays["states"], arrays["actions"], arrays["next_states"])
+
 
 @dataclass
 class IterationRecord:
@@ -243,11 +257,7 @@ class KiPLA:
         next_states = execution.states[1 : n + 1]
         self.model.update(states, actions, next_states)
         self.data.extend(states, actions, next_states)
-        for _ in range(self.config.replay_passes):
-            order = self.rng.permutation(len(self.data))
-            self.model.update(
-                self.data.states[order], self.data.actions[order], self.data.next_states[order]
-            )
+        self.data.replay(self.model, self.config.replay_passes, self.rng)
 
     def _record(
         self,
@@ -312,11 +322,7 @@ class KiPLA:
             task=self.task.name,
             step=len(self.history),
             model=self.model,
-            arrays={
-                "states": self.data.states,
-                "actions": self.data.actions,
-                "next_states": self.data.next_states,
-            },
+            arrays=self.data.arrays(),
             rng=self.rng,
             payload={"history": [asdict(r) for r in self.history]},
         )
@@ -352,7 +358,7 @@ class KiPLA:
             checkpoint_dir=directory,
         )
         kipla.rng.bit_generator.state = saved.rng_state
-        kipla.data = TransitionBuffer(**saved.arrays)
+        kipla.data = TransitionBuffer.from_arrays(saved.arrays)
         kipla.history = [IterationRecord(**r) for r in saved.payload["history"]]
         return kipla
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import time
@@ -212,6 +213,7 @@ class LearnResult:
     kipla: KiPLA
     closed_loop: ClosedLoopLearner | None
     summary: dict
+    phase1_model: ForwardModel | None = None  # a copy of the model as phase 1 left it
 
 
 def learn(
@@ -265,6 +267,7 @@ def learn(
             write_json(out / "summary.json", summary)
         return LearnResult(None, kipla, None, summary)
 
+    phase1_model = copy.deepcopy(kipla.model)
     bar = _progress(phase2.max_episodes, f"phase 2 {task.name}") if progress else None
 
     def callback(learner: ClosedLoopLearner, episode: EpisodeSummary, record) -> None:
@@ -310,7 +313,7 @@ def learn(
         learner.controller.save(out / "controller")
         write_json(out / "phase2.json", learner.summary())
         write_json(out / "summary.json", summary)
-    return LearnResult(learner.controller, kipla, learner, summary)
+    return LearnResult(learner.controller, kipla, learner, summary, phase1_model)
 
 
 def _summary(kipla: KiPLA, learner: ClosedLoopLearner | None, wall_s: float) -> dict:

@@ -26,6 +26,7 @@ __all__ = [
     "PlantBase",
     "ProcessNoise",
     "StateVariable",
+    "plant_bounds",
 ]
 
 
@@ -95,6 +96,17 @@ class Plant(Protocol):
     def rollout(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
     def is_valid(self, states: np.ndarray) -> np.ndarray: ...
+
+
+def plant_bounds(plant: Plant) -> dict[str, np.ndarray]:
+    """A plant's action bounds and valid region as the keyword arguments planners and controllers
+    take: ``action_low``, ``action_high``, ``valid_low``, ``valid_high``."""
+    return {
+        "action_low": plant.action_low,
+        "action_high": plant.action_high,
+        "valid_low": plant.state_low,
+        "valid_high": plant.state_high,
+    }
 
 
 class PlantBase:

@@ -57,6 +57,7 @@ PRESETS: dict[str, Preset] = {
             max_episodes=20,
             episode_seconds=10.0,
             learning_noise=1.0,
+            replay_passes=2,
             mpc=GALMPCConfig(mode="horizon", K=0.0),
         ),
     ),

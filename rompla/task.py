@@ -93,16 +93,7 @@ class Task:
     def to_dict(self) -> dict[str, object]:
         """All fields, JSON-ready; :meth:`from_dict` inverts it."""
         out: dict[str, object] = {"name": self.name, "state_names": list(self.state_names)}
-        for attr in (
-            "start",
-            "goal",
-            "tolerance",
-            "weights",
-            "sample_low",
-            "sample_high",
-            "periodic",
-        ):
-            out[attr] = getattr(self, attr).tolist()
+        out.update({attr: getattr(self, attr).tolist() for attr in _ARRAY_FIELDS})
         out["horizon"] = self.horizon
         return out
 
@@ -114,20 +105,15 @@ class Task:
             ValueError: missing or malformed fields.
         """
         try:
-            fields = {
-                k: data[k]
-                for k in (
-                    "name",
-                    "start",
-                    "goal",
-                    "tolerance",
-                    "weights",
-                    "sample_low",
-                    "sample_high",
-                    "periodic",
-                    "horizon",
-                )
-            }
-            return cls(state_names=tuple(data["state_names"]), **fields)
+            arrays = {attr: data[attr] for attr in _ARRAY_FIELDS}
+            return cls(
+                name=data["name"],
+                state_names=tuple(data["state_names"]),
+                horizon=data["horizon"],
+                **arrays,
+            )
         except (KeyError, TypeError) as err:
             raise ValueError(f"not a task description: {err}") from err
+
+
+_ARRAY_FIELDS = ("start", "goal", "tolerance", "weights", "sample_low", "sample_high", "periodic")

@@ -48,6 +48,7 @@ import numpy as np
 
 from rompla.control.genetic import GeneticOptimizer
 from rompla.learning.model import ForwardModel
+from rompla.plant import plant_bounds
 from rompla.task import Task
 from rompla.utils import as_rng, check_finite
 
@@ -255,12 +256,9 @@ class GALMPC:
             task,
             reference_times,
             reference_states,
-            action_low=plant.action_low,
-            action_high=plant.action_high,
-            valid_low=plant.state_low,
-            valid_high=plant.state_high,
             config=config,
             rng=rng,
+            **plant_bounds(plant),
         )
 
     # -- episode state ---------------------------------------------------------------------------

@@ -19,6 +19,7 @@ import numpy as np
 
 from rompla.learning.model import ForwardModel
 from rompla.planning.nearest import NearestIndex
+from rompla.plant import plant_bounds
 from rompla.task import Task
 from rompla.utils import as_rng, check_finite, wrap_angles
 
@@ -232,16 +233,7 @@ class BlindRRT:
         rng: np.random.Generator | int | None = None,
     ) -> BlindRRT:
         """A planner with a plant's action bounds and valid region (the plant is not kept)."""
-        return cls(
-            model,
-            task,
-            action_low=plant.action_low,
-            action_high=plant.action_high,
-            valid_low=plant.state_low,
-            valid_high=plant.state_high,
-            config=config,
-            rng=rng,
-        )
+        return cls(model, task, config=config, rng=rng, **plant_bounds(plant))
 
     def check_start(self, start: np.ndarray) -> np.ndarray:
         """``start`` as a float state (nx,), angles wrapped; ValueError if bad or invalid."""
