@@ -38,7 +38,7 @@ PRESETS: dict[str, Preset] = {
         kipla=KiPLAConfig(
             max_iterations=150,
             match_tolerance=0.15,
-            replay_passes=1,
+            replay_passes=2,
             # Goal-biased selection aims at a random point of the goal box, not its centre, and
             # 16 expansions share each model call (see `rompla bench planner`).
             planner=BlindRRTConfig(
@@ -80,5 +80,7 @@ PRESETS: dict[str, Preset] = {
 
 
 def preset(task: str) -> Preset:
-    """The preset of ``task`` (the defaults for a task without one)."""
-    return PRESETS.get(task, Preset())
+    """The preset of ``task``, or of the longest preset name it extends (``cartpole-swingup-right``
+    uses ``cartpole-swingup``'s); the defaults for a task without one."""
+    family = [name for name in PRESETS if task == name or task.startswith(name + "-")]
+    return PRESETS[max(family, key=len)] if family else Preset()

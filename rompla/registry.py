@@ -58,19 +58,18 @@ def cartpole_plant(
     return MujocoPlant(model_path("cartpole.xml"), state=CARTPOLE_STATE, noise=noise, rng=rng)
 
 
-@register("cartpole-swingup")
-def _cartpole_swingup(
-    *, noise: ProcessNoise | None = None, rng: np.random.Generator | int | None = None
+def _cartpole_task(
+    name: str, *, goal_x: float, noise: ProcessNoise | None, rng: np.random.Generator | int | None
 ) -> tuple[Plant, Task]:
     plant = cartpole_plant(noise=noise, rng=rng)
     rail = plant.state_high[plant.index("x")]
     low = np.array([-np.pi, -10.0, -5.0, -rail])
     high = np.array([np.pi, 10.0, 5.0, rail])
     task = Task(
-        name="cartpole-swingup",
+        name=name,
         state_names=plant.state_names,
         start=[-np.pi, 0.0, 0.0, 2.0],
-        goal=[0.0, 0.0, 0.0, 0.0],
+        goal=[0.0, 0.0, 0.0, goal_x],
         tolerance=[0.2, 1.0, 0.5, 0.3],
         weights=2.0 / (high - low),
         sample_low=low,
@@ -79,6 +78,22 @@ def _cartpole_swingup(
         horizon=10.0,
     )
     return plant, task
+
+
+@register("cartpole-swingup")
+def _cartpole_swingup(
+    *, noise: ProcessNoise | None = None, rng: np.random.Generator | int | None = None
+) -> tuple[Plant, Task]:
+    """The paper's task: from hanging at x = 2 m to upright at x = 0."""
+    return _cartpole_task("cartpole-swingup", goal_x=0.0, noise=noise, rng=rng)
+
+
+@register("cartpole-swingup-right")
+def _cartpole_swingup_right(
+    *, noise: ProcessNoise | None = None, rng: np.random.Generator | int | None = None
+) -> tuple[Plant, Task]:
+    """A new goal for a learned model: upright at x = +1 m, the same start."""
+    return _cartpole_task("cartpole-swingup-right", goal_x=1.0, noise=noise, rng=rng)
 
 
 @register("mountain-car")

@@ -199,3 +199,25 @@ def test_make_reference_keeps_the_ends(cartpole):
     states = np.cumsum(np.random.default_rng(0).normal(0, 0.05, (50, 4)), axis=0)
     ref = make_reference(times, states, task)
     np.testing.assert_array_equal(ref[[0, -1]], states[[0, -1]])
+
+
+def test_a_learned_model_is_reused(mountain_car_run):
+    """Starting from the model of a finished run: it plans to the goal from the first iteration,
+    where an empty model can only explore, and goes on learning from there."""
+    out, result = mountain_car_run
+    plant, task = rompla.make("mountain-car")
+    model = load_model(out)
+    seen = model.n_samples_seen
+    reused = rompla.learn_phase1(plant, task, model=model, seed=3)
+    assert reused.solved
+    first = reused.history[0]
+    assert not first.explored_randomly and first.plan_reached_goal
+    assert result.kipla.history[0].explored_randomly
+    assert reused.model.n_samples_seen > seen
+
+
+def test_presets_cover_task_families():
+    assert preset("cartpole-swingup-right") is preset("cartpole-swingup")
+    assert preset("unknown-task").structure is None
+    _, task = rompla.make("cartpole-swingup-right")
+    assert task.goal[3] == 1.0 and task.start[3] == 2.0
