@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 import rompla
+from rompla.viz import NullLogger
 
 PENDULUM = """
 <mujoco model="pendulum">
@@ -59,6 +60,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--iterations", type=int, default=40)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--record", metavar="PATH", help="record to this .rrd file")
+    parser.add_argument("--spawn", action="store_true", help="also open a Rerun viewer")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         plant, task = pendulum(Path(tmp) / "pendulum.xml")
@@ -70,8 +73,17 @@ def main(argv: list[str] | None = None) -> dict:
                 hold_steps=2, max_nodes=2000, goal_bias=0.2, goal_region=True
             ),
         )
-        kipla = rompla.KiPLA(plant, task, model, config=config, rng=args.seed)
-        kipla.run()
+        logger = NullLogger()
+        if args.record or args.spawn:
+            from rompla.viz.rerun_logger import RerunLogger
+
+            logger = RerunLogger("rompla-pendulum", save_path=args.record, spawn=args.spawn)
+        try:
+            kipla = rompla.learn_phase1(
+                plant, task, model=model, config=config, seed=args.seed, logger=logger
+            )
+        finally:
+            logger.close()
     summary = {k: v for k, v in kipla.summary().items() if k != "per_iteration"}
     print(summary)
     return summary

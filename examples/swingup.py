@@ -5,7 +5,7 @@ GAL-MPC controller around it; the controller is then evaluated under force noise
 
 Usage::
 
-    python examples/swingup.py --seed 0 --out runs/swingup --save runs/swingup/run.rrd
+    python examples/swingup.py --seed 0 --out runs/swingup --record runs/swingup/run.rrd
 """
 
 from __future__ import annotations
@@ -22,7 +22,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", help="output folder (controller, metrics)")
-    parser.add_argument("--save", metavar="PATH", help="record to this .rrd file")
+    parser.add_argument("--record", metavar="PATH", help="record to this .rrd file")
+    parser.add_argument("--spawn", action="store_true", help="also open a Rerun viewer")
     parser.add_argument("--iterations", type=int, help="phase-1 iteration budget")
     parser.add_argument("--episodes", type=int, help="phase-2 episode budget")
     parser.add_argument("--eval-episodes", type=int, default=10)
@@ -35,10 +36,10 @@ def main(argv: list[str] | None = None) -> dict:
         phase1 = replace(phase1, max_iterations=args.iterations)
     if args.episodes:
         phase2 = replace(phase2, max_episodes=args.episodes)
-    if args.save:
+    if args.record or args.spawn:
         from rompla.viz.rerun_logger import RerunLogger
 
-        logger = RerunLogger("rompla-swingup", save_path=args.save)
+        logger = RerunLogger("rompla-swingup", save_path=args.record, spawn=args.spawn)
     else:
         logger = NullLogger()
     try:

@@ -198,7 +198,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from rompla.bench import closed_loop as bench
 
         result = bench.run(
-            task=args.task or "cartpole-swingup", seeds=args.seeds or 3, episodes=args.episodes
+            task=args.task or "cartpole-swingup",
+            seeds=args.seeds or 3,
+            first_seed=args.first_seed,
+            episodes=args.episodes,
         )
     else:
         from rompla.bench import planner as bench
@@ -277,6 +280,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, help="seeds (lwpr: 5, kipla: 10)")
     p.add_argument("--max-iterations", type=int, help="kipla: override the iteration budget")
     p.add_argument("--trials", type=int, default=20, help="planner: trials per planner")
+    p.add_argument("--first-seed", type=int, default=0, help="closed-loop: the first seed")
     p.add_argument(
         "--episodes",
         type=int,

@@ -25,9 +25,10 @@ def test_blind_rrt_true_model():
     assert result["replay_deviation"] < 1e-3  # eqs. 5-6 vs MuJoCo over the whole swing-up
 
 
-def test_own_mjcf_pendulum_learns_from_scratch():
-    result = _load("own_mjcf").main(["--iterations", "60"])
+def test_own_mjcf_pendulum_learns_from_scratch(tmp_path):
+    result = _load("own_mjcf").main(["--iterations", "60", "--record", str(tmp_path / "p.rrd")])
     assert result["success"]
+    assert (tmp_path / "p.rrd").stat().st_size > 1000
 
 
 def test_swingup_runs_end_to_end(tmp_path):
@@ -41,7 +42,7 @@ def test_swingup_runs_end_to_end(tmp_path):
             "1",
             "--out",
             str(tmp_path),
-            "--save",
+            "--record",
             str(tmp_path / "run.rrd"),
         ]
     )

@@ -63,6 +63,7 @@ def run(
     *,
     task: str = "cartpole-swingup",
     seeds: int = 3,
+    first_seed: int = 0,
     episodes: int = 100,
     noise: tuple[float, ...] = (0.5, 1.0, 2.0),
     start_noise: float = 0.5,
@@ -72,7 +73,8 @@ def run(
 
     Args:
         task: the task.
-        seeds: learning runs.
+        seeds: learning runs, with seeds ``first_seed, first_seed + 1, ...``.
+        first_seed: the first seed.
         episodes: evaluation episodes per noise level (and per mode).
         noise: force-disturbance stds, N.
         start_noise: start perturbation std in units of the goal tolerance, applied at the
@@ -81,7 +83,7 @@ def run(
     """
     results = []
     settings = preset(task)
-    for seed in range(seeds):
+    for seed in range(first_seed, first_seed + seeds):
         plant, spec = make(task)
         start = time.perf_counter()
         learned = learn(plant, spec, seed=seed)
