@@ -54,8 +54,10 @@ PRESETS: dict[str, Preset] = {
         # 0.5 mN friction, on its speed), and positions are integrals of velocities.
         structure=ModelStructure(inputs=(0, 1), kinematic=((0, 1), (3, 2))),
         phase2=Phase2Config(
-            max_episodes=20,
+            # Five stable successes in a row: three were once lucky (20 % at 1 N afterwards).
+            max_episodes=25,
             episode_seconds=10.0,
+            stable_episodes=5,
             learning_noise=1.0,
             replay_passes=2,
             mpc=GALMPCConfig(mode="horizon", K=0.0),
