@@ -21,7 +21,7 @@ import numpy as np
 from rompla.checkpoint import load_checkpoint, save_checkpoint
 from rompla.control.galmpc import GALMPC, EpisodeRecord, GALMPCConfig, run_episode
 from rompla.kipla import TransitionBuffer
-from rompla.learning.model import ForwardModel, LWPRModel
+from rompla.learning.model import ForwardModel, LWPRModel, model_size
 from rompla.planning.smoothing import smooth
 from rompla.plant import Plant, ProcessNoise, plant_bounds
 from rompla.task import Task
@@ -342,7 +342,7 @@ class ClosedLoopLearner:
             real_interaction_s=self.real_interaction_s + len(record.actions) * self.plant.dt,
             wall_s=time.perf_counter() - start,
             act_ms=1e3 * control_s / max(len(record.actions), 1),
-            model_rfs=int(getattr(self.model, "n_receptive_fields", 0)),
+            model_rfs=model_size(self.model),
         )
         self.history.append(summary)
         self.last_record = record

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from rompla.checkpoint import load_checkpoint, save_checkpoint
-from rompla.learning.model import ForwardModel
+from rompla.learning.model import ForwardModel, model_size
 from rompla.planning.blind_rrt import BlindRRT, BlindRRTConfig, PlanResult
 from rompla.plant import Plant
 from rompla.task import Task
@@ -292,7 +292,7 @@ class KiPLA:
             planning_s=planning_s,
             learning_s=learning_s,
             tree_nodes=int(plan.n_nodes),
-            model_rfs=_model_rfs(self.model),
+            model_rfs=model_size(self.model),
         )
 
     # -- results ----------------------------------------------------------------------------
@@ -308,7 +308,7 @@ class KiPLA:
             "planning_s_per_iteration": float(np.mean([r.planning_s for r in self.history]))
             if self.history
             else 0.0,
-            "model_rfs": _model_rfs(self.model),
+            "model_rfs": model_size(self.model),
             "transitions": len(self.data),
             "per_iteration": [_json_record(r) for r in self.history],
         }
@@ -361,10 +361,6 @@ class KiPLA:
         kipla.data = TransitionBuffer.from_arrays(saved.arrays)
         kipla.history = [IterationRecord(**r) for r in saved.payload["history"]]
         return kipla
-
-
-def _model_rfs(model: ForwardModel) -> int:
-    return int(getattr(model, "n_receptive_fields", 0))
 
 
 def _json_record(record: IterationRecord) -> dict:

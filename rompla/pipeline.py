@@ -19,7 +19,7 @@ from rompla.closed_loop import (
     make_reference,
 )
 from rompla.kipla import IterationRecord, KiPLA, KiPLAConfig
-from rompla.learning.model import ForwardModel, LWPRModel
+from rompla.learning.model import ForwardModel, LWPRModel, model_size
 from rompla.plant import Plant
 from rompla.presets import preset
 from rompla.task import Task
@@ -330,9 +330,5 @@ def _summary(kipla: KiPLA, learner: ClosedLoopLearner | None, wall_s: float) -> 
         "wall_s": wall_s,
         "phase1_iterations": len(kipla.history),
         "phase2_episodes": 0 if learner is None else len(learner.history),
-        "model_rfs": _model_rfs(kipla.model),
+        "model_rfs": model_size(kipla.model),
     }
-
-
-def _model_rfs(model: ForwardModel) -> int:
-    return int(getattr(model, "n_receptive_fields", 0))

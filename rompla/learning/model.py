@@ -19,7 +19,14 @@ import numpy as np
 from rompla.learning.lwpr import LWPR
 from rompla.utils import check_finite, wrap_angles
 
-__all__ = ["ForwardModel", "LWPRModel", "ModelStructure", "TrueModel", "check_model_inputs"]
+__all__ = [
+    "ForwardModel",
+    "LWPRModel",
+    "ModelStructure",
+    "TrueModel",
+    "check_model_inputs",
+    "model_size",
+]
 
 
 @runtime_checkable
@@ -49,6 +56,11 @@ class ForwardModel(Protocol):
     ) -> ForwardModel:
         """Learn from real transitions: states (T, nx), actions (T, nu), next_states (T, nx)."""
         ...
+
+
+def model_size(model: ForwardModel) -> int:
+    """Receptive fields of a learned model; 0 for a model without them (a true model)."""
+    return int(getattr(model, "n_receptive_fields", 0))
 
 
 def check_model_inputs(
