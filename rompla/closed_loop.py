@@ -20,7 +20,7 @@ import numpy as np
 
 from rompla.checkpoint import load_checkpoint, save_checkpoint
 from rompla.control.galmpc import GALMPC, EpisodeRecord, GALMPCConfig, run_episode
-from rompla.kipla import TransitionBuffer
+from rompla.kipla import TransitionBuffer, learn_from_run
 from rompla.learning.model import ForwardModel, LWPRModel, model_size
 from rompla.planning.smoothing import smooth
 from rompla.plant import Plant, ProcessNoise, plant_bounds
@@ -325,12 +325,15 @@ class ClosedLoopLearner:
             self.controller, self.plant, self.task, seconds=self.config.episode_seconds
         )
         control_s = time.perf_counter() - start
-        n = len(record.actions) if record.valid else len(record.actions) - 1
-        if n > 0:
-            transitions = (record.states[:n], record.actions[:n], record.states[1 : n + 1])
-            self.model.update(*transitions)
-            self.data.extend(*transitions)
-            self.data.replay(self.model, self.config.replay_passes, self.rng)
+        learn_from_run(
+            self.model,
+            self.data,
+            record.states,
+            record.actions,
+            valid=record.valid,
+            replay_passes=self.config.replay_passes,
+            rng=self.rng,
+        )
         summary = EpisodeSummary(
             episode=len(self.history) + 1,
             success=record.success,

@@ -32,6 +32,7 @@ __all__ = [
     "KiPLAConfig",
     "TransitionBuffer",
     "execute_open_loop",
+    "learn_from_run",
 ]
 
 
@@ -127,6 +128,31 @@ class TransitionBuffer:
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> TransitionBuffer:
         return cls(arrays["states"], arrays["actions"], arrays["next_states"])
+
+
+def learn_from_run(
+    model: ForwardModel,
+    data: TransitionBuffer,
+    states: np.ndarray,
+    actions: np.ndarray,
+    *,
+    valid: bool,
+    replay_passes: int,
+    rng: np.random.Generator,
+) -> None:
+    """Teach ``model`` a run on the plant (states (T+1, nx), actions (T, nu)), keep its
+    transitions in ``data`` and replay all of ``data`` ``replay_passes`` more times.
+
+    When the run ended by leaving the valid region (``valid`` False) its last transition is
+    left out: it is shaped by the rail, not by the free dynamics.
+    """
+    n = len(actions) if valid else len(actions) - 1
+    if n <= 0:
+        return
+    transitions = (states[:n], actions[:n], states[1 : n + 1])
+    model.update(*transitions)
+    data.extend(*transitions)
+    data.replay(model, replay_passes, rng)
 
 
 @dataclass
@@ -249,15 +275,15 @@ class KiPLA:
         return np.repeat(pushes, hold, axis=0)
 
     def _learn(self, execution: Execution) -> None:
-        n = execution.n_steps if execution.valid else execution.n_steps - 1
-        if n <= 0:
-            return
-        # The transition into an invalid state is shaped by the rail, not by the free dynamics.
-        states, actions = execution.states[:n], execution.actions[:n]
-        next_states = execution.states[1 : n + 1]
-        self.model.update(states, actions, next_states)
-        self.data.extend(states, actions, next_states)
-        self.data.replay(self.model, self.config.replay_passes, self.rng)
+        learn_from_run(
+            self.model,
+            self.data,
+            execution.states,
+            execution.actions,
+            valid=execution.valid,
+            replay_passes=self.config.replay_passes,
+            rng=self.rng,
+        )
 
     def _record(
         self,

@@ -48,17 +48,6 @@ def _plants(task: str, sigma: float):
     return make_plant
 
 
-def _latency_us(controller: Controller, plant, task, *, steps: int = 200) -> float:
-    controller.reset()
-    state = plant.reset(task.start)
-    start = time.perf_counter()
-    for _ in range(steps):
-        state, valid = plant.step(controller.act(state))
-        if not valid:
-            break
-    return 1e6 * (time.perf_counter() - start) / steps
-
-
 def run(
     *,
     task: str = "cartpole-swingup",
@@ -127,10 +116,9 @@ def run(
                     seed=2000 + seed,
                 )
             }
-        row["latency_us"] = {
-            "horizon": _latency_us(controller, make(task)[0], spec),
-            "one_step": _latency_us(one_step, make(task)[0], spec),
-        }
+        # Controller step latency as measured over the middle noise level's episodes.
+        middle = row["eval"][f"{noise[len(noise) // 2]:g}N"]
+        row["latency_us"] = {m: 1e3 * middle[m]["mean_act_ms"] for m in ("horizon", "one_step")}
         if active_K is not None:
             row["active_learning"] = _active(learned, task, seed, active_K, settings, episodes)
         results.append(row)
