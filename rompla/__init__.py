@@ -17,6 +17,8 @@ from rompla.closed_loop import (
 )
 from rompla.control.galmpc import GALMPC, GALMPCConfig, run_episode
 from rompla.control.genetic import GeneticOptimizer
+from rompla.dmc import DmControlPlant, SuiteGoal, make_suite, suite_score
+from rompla.gymnasium_env import GymnasiumPlant
 from rompla.kipla import KiPLA, KiPLAConfig
 from rompla.learning.lwpr import LWPR
 from rompla.learning.model import ForwardModel, LWPRModel, ModelStructure, TrueModel
@@ -40,9 +42,11 @@ __all__ = [
     "CartPoleParams",
     "ClosedLoopLearner",
     "Controller",
+    "DmControlPlant",
     "ForwardModel",
     "GALMPCConfig",
     "GeneticOptimizer",
+    "GymnasiumPlant",
     "KiPLA",
     "KiPLAConfig",
     "LWPRModel",
@@ -54,6 +58,7 @@ __all__ = [
     "Plant",
     "ProcessNoise",
     "StateVariable",
+    "SuiteGoal",
     "Task",
     "TrueModel",
     "cartpole_plant",
@@ -64,8 +69,10 @@ __all__ = [
     "load_controller",
     "load_model",
     "make",
+    "make_suite",
     "model_path",
     "new_model",
     "run_episode",
     "smooth",
+    "suite_score",
 ]

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from numba import njit
 
 __all__ = ["STATE_NAMES", "CartPoleEquations", "CartPoleParams", "cartpole_rate"]
 
@@ -113,6 +114,17 @@ class CartPoleEquations:
         self.params = params
         self.dt = float(dt)
         self.substeps = int(substeps)
+        #: The constants in the order the compiled kernels take them, shape (6,).
+        self.constants = np.array(
+            [
+                params.cart_mass,
+                params.pole_mass,
+                params.half_length,
+                params.gravity,
+                params.cart_friction,
+                params.pole_friction,
+            ]
+        )
 
     def rate(self, states: np.ndarray, forces: np.ndarray) -> np.ndarray:
         """Eqs. 5-6; shapes as :func:`cartpole_rate`."""
@@ -121,14 +133,108 @@ class CartPoleEquations:
     def next_state(self, states: np.ndarray, forces: np.ndarray) -> np.ndarray:
         """States one control period later under constant ``forces``; shape (..., 4).
 
+        Args:
+            states: shape (..., 4).
+            forces: shape (...,) or (..., 1), broadcast against the states' leading shape.
+
         The angle is not wrapped here: callers that compare angles wrap them.
         """
         x = np.asarray(states, dtype=float)
-        h = self.dt / self.substeps
-        for _ in range(self.substeps):
-            k1 = self.rate(x, forces)
-            k2 = self.rate(x + 0.5 * h * k1, forces)
-            k3 = self.rate(x + 0.5 * h * k2, forces)
-            k4 = self.rate(x + h * k3, forces)
-            x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-        return x
+        if x.shape[-1:] != (4,):
+            raise ValueError(f"states must have shape (..., 4), got {x.shape}")
+        force = np.asarray(forces, dtype=float)
+        if force.ndim == x.ndim and force.ndim > 0:
+            force = force[..., 0]
+        if force.shape != x.shape[:-1]:
+            force = np.broadcast_to(force, x.shape[:-1])
+        out = rk4_states(
+            x.reshape(-1, 4),
+            force.reshape(-1),
+            self.constants,
+            self.dt / self.substeps,
+            self.substeps,
+        )
+        return out.reshape(x.shape)
+
+
+# The planners propagate thousands of short branches per second through these equations; numpy's
+# per-call overhead on (N, 4) arrays cost more than the arithmetic, so the RK4 loop is compiled.
+# It computes exactly what `cartpole_rate` does (tests hold the two to 1e-12).
+
+
+@njit(cache=True, inline="always")
+def _rate(theta, theta_dot, x_dot, force, k):
+    """``(theta_ddot, x_ddot)`` of eqs. 5-6 from the derived constants ``k`` of ``_derived``."""
+    gravity, cart_friction, inv_total, pole_ml, viscous, inertia, pole_ratio = k
+    sin, cos = np.sin(theta), np.cos(theta)
+    friction = cart_friction if x_dot > 0.0 else (-cart_friction if x_dot < 0.0 else 0.0)
+    theta_ddot = (
+        gravity * sin
+        + cos * (-force - pole_ml * theta_dot * theta_dot * sin + friction) * inv_total
+        - viscous * theta_dot
+    ) / (inertia - pole_ratio * cos * cos)
+    x_ddot = (
+        force + pole_ml * (theta_dot * theta_dot * sin - theta_ddot * cos) - friction
+    ) * inv_total
+    return theta_ddot, x_ddot
+
+
+@njit(cache=True, inline="always")
+def _derived(c):
+    cart_mass, pole_mass, half_length, gravity, cart_friction, pole_friction = (
+        c[0],
+        c[1],
+        c[2],
+        c[3],
+        c[4],
+        c[5],
+    )
+    total = cart_mass + pole_mass
+    return (
+        gravity,
+        cart_friction,
+        1.0 / total,
+        pole_mass * half_length,
+        pole_friction / (pole_mass * half_length),
+        half_length * 4.0 / 3.0,
+        half_length * pole_mass / total,
+    )
+
+
+@njit(cache=True, inline="always")
+def _rk4(theta, theta_dot, x_dot, x, force, k, h, substeps):
+    for _ in range(substeps):
+        a1, b1 = _rate(theta, theta_dot, x_dot, force, k)
+        th2, thd2, xd2 = theta + 0.5 * h * theta_dot, theta_dot + 0.5 * h * a1, x_dot + 0.5 * h * b1
+        a2, b2 = _rate(th2, thd2, xd2, force, k)
+        th3, thd3, xd3 = theta + 0.5 * h * thd2, theta_dot + 0.5 * h * a2, x_dot + 0.5 * h * b2
+        a3, b3 = _rate(th3, thd3, xd3, force, k)
+        th4, thd4, xd4 = theta + h * thd3, theta_dot + h * a3, x_dot + h * b3
+        a4, b4 = _rate(th4, thd4, xd4, force, k)
+        theta, theta_dot, x_dot, x = (
+            theta + h / 6.0 * (theta_dot + 2.0 * thd2 + 2.0 * thd3 + thd4),
+            theta_dot + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4),
+            x_dot + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4),
+            x + h / 6.0 * (x_dot + 2.0 * xd2 + 2.0 * xd3 + xd4),
+        )
+    return theta, theta_dot, x_dot, x
+
+
+@njit(cache=True)
+def rk4_state(theta, theta_dot, x_dot, x, force, c, h, substeps):
+    """One state ``substeps`` RK4 steps of ``h`` seconds on; ``c`` as
+    :attr:`CartPoleEquations.constants`.  Returns the 4 floats."""
+    return _rk4(theta, theta_dot, x_dot, x, force, _derived(c), h, substeps)
+
+
+@njit(cache=True)
+def rk4_states(states, forces, c, h, substeps):
+    """``rk4_state`` over states (N, 4) and forces (N,); returns (N, 4)."""
+    k = _derived(c)
+    out = np.empty_like(states)
+    for i in range(states.shape[0]):
+        s = states[i]
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = _rk4(
+            s[0], s[1], s[2], s[3], forces[i], k, h, substeps
+        )
+    return out

@@ -35,16 +35,18 @@ def _logger(args: argparse.Namespace, app_id: str):
 
 
 def _cmd_tasks(args: argparse.Namespace) -> int:
+    from rompla.dmc import PREFIX, SUITE_GOALS
     from rompla.registry import TASKS, make
 
-    for name in sorted(TASKS):
+    suite = [f"{PREFIX}{domain}-{task}" for domain, task in sorted(SUITE_GOALS)]
+    for name in [*sorted(TASKS), *suite]:
         plant, task = make(name)
         bounds = ", ".join(
             f"{n} in [{lo:g}, {hi:g}]"
             for n, lo, hi in zip(plant.action_names, plant.action_low, plant.action_high)
         )
         print(
-            f"{name:<18} states ({', '.join(plant.state_names)}); {bounds}; "
+            f"{name:<22} states ({', '.join(plant.state_names)}); {bounds}; "
             f"dt {plant.dt:g} s; goal {task.goal.round(3).tolist()}"
         )
     return 0
@@ -124,7 +126,10 @@ def _cmd_learn(args: argparse.Namespace) -> int:
             kipla = learn_phase1(plant, task, config=config, logger=logger, **options)
             summary = {**kipla.summary(), "phase1_iterations": len(kipla.history)}
         else:
-            summary = learn(plant, task, phase1=config, logger=logger, **options).summary
+            result = learn(plant, task, phase1=config, logger=logger, **options)
+            summary = result.summary
+            if task.name.startswith("dmc:") and result.controller is not None:
+                _score_suite(result, plant, args)
     finally:
         logger.close()
     print(
@@ -137,6 +142,22 @@ def _cmd_learn(args: argparse.Namespace) -> int:
     if args.record:
         print(f"recorded {args.record}")
     return 0 if summary["success"] else NOT_SOLVED
+
+
+def _score_suite(result, plant, args: argparse.Namespace) -> None:
+    """The suite's own score of a dm_control controller, to ``DIR/suite_score.json``."""
+    from pathlib import Path
+
+    from rompla.dmc import suite_score
+    from rompla.pipeline import write_json
+
+    score = suite_score(result.controller, plant, episodes=args.score_episodes, seed=args.seed)
+    score["env_steps"] = round(result.summary["real_interaction_s"] / plant.dt)
+    write_json(Path(args.out) / "suite_score.json", score)
+    print(
+        f"{plant.name} suite return {score['mean_return']:.1f} +- {score['std_return']:.1f} "
+        f"over {score['episodes']} episodes, after {score['env_steps']} env steps of learning"
+    )
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
@@ -206,7 +227,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     else:
         from rompla.bench import planner as bench
 
-        result = bench.run(trials=args.trials, time_limit=args.time_limit)
+        result = bench.run(
+            trials=args.trials,
+            time_limit=args.time_limit,
+            planners=tuple(p for p in args.ompl_planners.split(",") if p),
+        )
     print(bench.format_table(result))
     _write_json(args.json, result)
     return 0
@@ -243,6 +268,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--resume", action="store_true", help="continue the run in DIR")
+    p.add_argument(
+        "--score-episodes",
+        type=int,
+        default=10,
+        help="dmc:* tasks: suite episodes the learned controller is scored on",
+    )
     p.add_argument("--model", metavar="DIR", help="start from the model learned in another run")
     p.add_argument("--max-iterations", type=int, help="override the phase-1 iteration budget")
     p.add_argument(
@@ -288,6 +319,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="closed-loop: evaluation episodes per noise level and mode",
     )
     p.add_argument("--time-limit", type=float, default=10.0, help="planner: seconds per trial")
+    p.add_argument(
+        "--ompl-planners",
+        default="RRT,KPIECE1,EST",
+        help="planner: OMPL planners beside Blind-RRT, comma-separated ('' for none)",
+    )
     p.add_argument("--quick", action="store_true", help="lwpr: a reduced run (smoke test)")
     p.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     p.set_defaults(run=_cmd_bench)

@@ -49,6 +49,10 @@ class KiPLAConfig:
         plan_goal_scale: the planner aims at the goal region shrunk by this factor (1 = the
             task's own); a margin lets a plan whose model is a little off still land the
             execution inside the task's region.
+        plans_per_iteration: independent Blind-RRT trees grown per iteration; the plan executed
+            is the shortest that reaches the goal (else the one ending nearest it).  Blind-RRT
+            stops at its first goal branch, so one tree gives whatever swing-up it happened on;
+            the best of several is faster to execute, for the price of their planning time.
         planner: Blind-RRT options.
     """
 
@@ -56,6 +60,7 @@ class KiPLAConfig:
     match_tolerance: float = 0.15
     replay_passes: int = 0
     plan_goal_scale: float = 1.0
+    plans_per_iteration: int = 1
     planner: BlindRRTConfig = field(default_factory=BlindRRTConfig)
 
     def __post_init__(self) -> None:
@@ -65,6 +70,8 @@ class KiPLAConfig:
             raise ValueError(f"match_tolerance must be > 0, got {self.match_tolerance}")
         if self.replay_passes < 0:
             raise ValueError(f"replay_passes must be >= 0, got {self.replay_passes}")
+        if self.plans_per_iteration < 1:
+            raise ValueError(f"plans_per_iteration must be >= 1, got {self.plans_per_iteration}")
         if not 0 < self.plan_goal_scale <= 1:
             raise ValueError(f"plan_goal_scale must be in (0, 1], got {self.plan_goal_scale}")
 
@@ -241,10 +248,7 @@ class KiPLA:
     def iteration(self) -> IterationRecord:
         """One plan → execute → learn cycle; checkpoints afterwards when asked to."""
         start_plan = time.perf_counter()
-        planner = BlindRRT.for_plant(
-            self.model, self.plan_task, self.plant, config=self.config.planner, rng=self.rng
-        )
-        plan = planner.plan(self.task.start)
+        plan = self._plan()
         planning_s = time.perf_counter() - start_plan
 
         explored = plan.actions.shape[0] == 0
@@ -265,6 +269,15 @@ class KiPLA:
         if self.callback is not None:
             self.callback(self, record, plan, execution)
         return record
+
+    def _plan(self) -> PlanResult:
+        planner = BlindRRT.for_plant(
+            self.model, self.plan_task, self.plant, config=self.config.planner, rng=self.rng
+        )
+        plans = [planner.plan(self.task.start) for _ in range(self.config.plans_per_iteration)]
+        return min(
+            plans, key=lambda p: (0, p.duration_s) if p.reached_goal else (1, p.final_distance)
+        )
 
     def _random_actions(self) -> np.ndarray:
         hold = max(self.config.planner.holds)

@@ -85,9 +85,9 @@ class MountainCarPlant(PlantBase):
         push = action if disturbance is None else action + disturbance
         self._x = self.transition(self._x, push)
 
-    def _rollout(self, starts: np.ndarray, controls: np.ndarray) -> np.ndarray:
+    def _rollout(self, starts: np.ndarray, controls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         out = np.empty((starts.shape[0], controls.shape[1] + 1, 2))
         out[:, 0] = starts
         for t in range(controls.shape[1]):
             out[:, t + 1] = self.transition(out[:, t], controls[:, t])
-        return out
+        return out, np.ones(out.shape[:2], bool)

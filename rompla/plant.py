@@ -251,7 +251,7 @@ class PlantBase:
             noisy = self._get_state() + self._rng.normal(0.0, 1.0, self.state_dim) * self._state_std
             self._set_state(self.wrap(np.clip(noisy, self.state_low, self.state_high)))
         state = self._get_state()
-        return state, bool(self.is_valid(state))
+        return state, bool(self.is_valid(state)) and self._alive()
 
     def rollout(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Noise-free open-loop rollouts from many start states.
@@ -262,11 +262,12 @@ class PlantBase:
 
         Returns:
             ``(trajectories, valid)`` of shapes (N, T+1, nx) and (N, T+1); ``valid[i, t]`` is
-            False from the first invalid state of rollout ``i`` on.
+            False from the first invalid (or, for an environment, terminated) state of rollout
+            ``i`` on.
         """
         starts, controls = self._check_rollout_args(states, actions)
-        trajectories = self._rollout(starts, self.clip_actions(controls))
-        valid = np.logical_and.accumulate(self.is_valid(trajectories), axis=1)
+        trajectories, alive = self._rollout(starts, self.clip_actions(controls))
+        valid = np.logical_and.accumulate(self.is_valid(trajectories) & alive, axis=1)
         return trajectories, valid
 
     def _check_rollout_args(
@@ -284,22 +285,25 @@ class PlantBase:
             )
         return starts, controls
 
-    def _rollout(self, starts: np.ndarray, controls: np.ndarray) -> np.ndarray:
+    def _rollout(self, starts: np.ndarray, controls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Trajectories (N, T+1, nx) and ``_alive`` after each step (N, T+1), by stepping."""
         saved, saved_rng, saved_noise = self._get_state(), self._rng, self.noise
         self.set_noise(None)
         out = np.empty((starts.shape[0], controls.shape[1] + 1, self.state_dim))
+        alive = np.ones(out.shape[:2], bool)
         try:
             for i, (start, seq) in enumerate(zip(starts, controls)):
-                self._set_state(self.wrap(start))
+                self._start_run(self.wrap(start))
                 out[i, 0] = self._get_state()
                 for t, action in enumerate(seq):
                     self._advance(action, None)
                     out[i, t + 1] = self._get_state()
+                    alive[i, t + 1] = self._alive()
         finally:
             self.set_noise(saved_noise)
             self._rng = saved_rng
             self._set_state(saved)
-        return out
+        return out, alive
 
     # -- for subclasses -----------------------------------------------------------------------
     def _default_state(self) -> np.ndarray:
@@ -313,6 +317,14 @@ class PlantBase:
 
     def _advance(self, action: np.ndarray, disturbance: np.ndarray | None) -> None:
         raise NotImplementedError
+
+    def _start_run(self, state: np.ndarray) -> None:
+        """Begin a rollout from ``state`` (a system with run state of its own clears it)."""
+        self._set_state(state)
+
+    def _alive(self) -> bool:
+        """False once the system has ended the run by itself (an environment's termination)."""
+        return True
 
 
 @dataclass(frozen=True)
@@ -362,6 +374,9 @@ class MujocoPlant(PlantBase):
         noise: process noise (off by default).
         rng: seed or generator for the noise.
         nthread: threads for batched rollouts (default: the machine's cores).
+        data: an existing ``MjData`` of ``model`` to step (e.g. an environment's own simulator,
+            so that the plant and the environment share one state); default a new one.  It is
+            reset when given.
 
     Raises:
         FileNotFoundError: the model file does not exist.
@@ -378,9 +393,12 @@ class MujocoPlant(PlantBase):
         noise: ProcessNoise | None = None,
         rng: np.random.Generator | int | None = None,
         nthread: int | None = None,
+        data: mujoco.MjData | None = None,
     ) -> None:
         self.model = _load_model(model)
-        self.data = mujoco.MjData(self.model)
+        if data is not None and not isinstance(data, mujoco.MjData):
+            raise ValueError(f"data must be a mujoco.MjData, got {type(data).__name__}")
+        self.data = data if data is not None else mujoco.MjData(self.model)
         m = self.model
         if m.nu == 0:
             raise ValueError("MJCF model has no actuator: a plant needs at least one action")
@@ -398,7 +416,7 @@ class MujocoPlant(PlantBase):
         )
         self.action_low = m.actuator_ctrlrange[:, 0].copy()
         self.action_high = m.actuator_ctrlrange[:, 1].copy()
-        self._actuated_dofs = self._actuated_dof_moments()
+        self._actuated_dofs: np.ndarray | None = None
         self._nthread = nthread or os.cpu_count() or 1
         self._rollout_data = [mujoco.MjData(m) for _ in range(self._nthread)]
         self._init_noise(noise, rng)
@@ -420,6 +438,18 @@ class MujocoPlant(PlantBase):
         return [j for j in range(self.model.njnt) if int(self.model.jnt_type[j]) in _SCALAR_JOINTS]
 
     def _default_variables(self) -> tuple[StateVariable, ...]:
+        m = self.model
+        not_scalar = [
+            mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint {j}"
+            for j in range(m.njnt)
+            if int(m.jnt_type[j]) not in _SCALAR_JOINTS
+        ]
+        if not_scalar:
+            # Leaving them out would hide part of the system's state from the learner.
+            raise ValueError(
+                f"joints {not_scalar} are free or ball joints, whose state is not one position "
+                "and one velocity; pass state=[StateVariable(...), ...] to choose the state"
+            )
         names = [
             mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)
             for j in self._scalar_joints()
@@ -457,30 +487,39 @@ class MujocoPlant(PlantBase):
                 periodic[i], low[i], high[i] = True, -np.pi, np.pi
         return periodic, low, high
 
+    def set_noise(self, noise: ProcessNoise | None) -> None:
+        super().set_noise(noise)
+        if self.noise.force_std > 0 and self._actuated_dofs is None:
+            self._actuated_dofs = self._actuated_dof_moments()
+
     def _actuated_dof_moments(self) -> np.ndarray:
         """(nu, nv) map from actuator-space disturbance to generalised force (joint actuators)."""
         m = self.model
         moment = np.zeros((m.nu, m.nv))
         for a in range(m.nu):
             if int(m.actuator_trntype[a]) not in _JOINT_TRANSMISSIONS:
-                raise ValueError("force noise needs joint-transmission actuators")
+                raise ValueError(
+                    "force noise needs joint-transmission actuators; actuator "
+                    f"{self.action_names[a]!r} drives a tendon, site or body"
+                )
             moment[a, m.jnt_dofadr[m.actuator_trnid[a, 0]]] = m.actuator_gear[a, 0]
         return moment
 
     # -- state access ----------------------------------------------------------------------------
     def _default_state(self) -> np.ndarray:
         data = mujoco.MjData(self.model)
-        return self._extract(data.qpos, data.qvel)
+        return self.state_from(data.qpos, data.qvel)
 
-    def _extract(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-        """State vectors from qpos (..., nq) and qvel (..., nv)."""
+    def state_from(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """State vectors (..., nx) from ``qpos`` (..., nq) and ``qvel`` (..., nv), e.g. of an
+        environment's own simulator."""
         out = np.empty((*qpos.shape[:-1], self.state_dim))
         out[..., self._is_pos] = qpos[..., self._address[self._is_pos]]
         out[..., ~self._is_pos] = qvel[..., self._address[~self._is_pos]]
         return self.wrap(out)
 
     def _get_state(self) -> np.ndarray:
-        return self._extract(self.data.qpos, self.data.qvel)
+        return self.state_from(self.data.qpos, self.data.qvel)
 
     def _set_state(self, state: np.ndarray) -> None:
         self.data.qpos[self._address[self._is_pos]] = state[self._is_pos]
@@ -517,5 +556,5 @@ class MujocoPlant(PlantBase):
         qpos, qvel = full[..., 1 : 1 + m.nq], full[..., 1 + m.nq : 1 + m.nq + m.nv]
         out = np.empty((starts.shape[0], controls.shape[1] + 1, self.state_dim))
         out[:, 0] = self.wrap(starts)
-        out[:, 1:] = self._extract(qpos, qvel)
-        return out
+        out[:, 1:] = self.state_from(qpos, qvel)
+        return out, np.ones(out.shape[:2], bool)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from rompla.closed_loop import Phase2Config
 from rompla.control.galmpc import GALMPCConfig
@@ -32,39 +32,63 @@ class Preset:
     phase2: Phase2Config = field(default_factory=Phase2Config)
 
 
-PRESETS: dict[str, Preset] = {
-    "cartpole-swingup": Preset(
-        lwpr={"init_D": 5.0, "init_alpha": 50.0, "w_gen": 0.2, "diag_only": True},
-        kipla=KiPLAConfig(
-            max_iterations=150,
-            match_tolerance=0.15,
-            replay_passes=2,
-            # Goal-biased selection aims at a random point of the goal box, not its centre, and
-            # 16 expansions share each model call (see `rompla bench planner`).
-            planner=BlindRRTConfig(
-                n_candidates=10,
-                hold_steps=5,
-                max_nodes=4000,
-                goal_bias=0.2,
-                goal_region=True,
-                batch_size=16,
-            ),
-        ),
-        # The cart's accelerations do not depend on where it is on the rail (nor, but for the
-        # 0.5 mN friction, on its speed), and positions are integrals of velocities.
-        structure=ModelStructure(inputs=(0, 1), kinematic=((0, 1), (3, 2))),
-        phase2=Phase2Config(
-            # Five stable successes in a row: three were once lucky (20 % at 1 N afterwards).
-            max_episodes=25,
-            episode_seconds=10.0,
-            stable_episodes=5,
-            learning_noise=1.0,
-            replay_passes=2,
-            mpc=GALMPCConfig(mode="horizon", K=0.0),
+_LWPR = {"init_D": 5.0, "init_alpha": 50.0, "w_gen": 0.2, "diag_only": True}
+
+_CARTPOLE = Preset(
+    lwpr=_LWPR,
+    kipla=KiPLAConfig(
+        max_iterations=150,
+        match_tolerance=0.15,
+        replay_passes=2,
+        # Goal-biased selection aims at a random point of the goal box, not its centre, and
+        # 16 expansions share each model call (see `rompla bench planner`).
+        planner=BlindRRTConfig(
+            n_candidates=10,
+            hold_steps=5,
+            max_nodes=4000,
+            goal_bias=0.2,
+            goal_region=True,
+            batch_size=16,
         ),
     ),
+    # The cart's accelerations do not depend on where it is on the rail (nor, but for the
+    # 0.5 mN friction, on its speed), and positions are integrals of velocities.
+    structure=ModelStructure(inputs=(0, 1), kinematic=((0, 1), (3, 2))),
+    phase2=Phase2Config(
+        # Five stable successes in a row: three were once lucky (20 % at 1 N afterwards).
+        max_episodes=25,
+        episode_seconds=10.0,
+        stable_episodes=5,
+        learning_noise=1.0,
+        replay_passes=2,
+        mpc=GALMPCConfig(mode="horizon", K=0.0),
+    ),
+)
+
+# dm_control's cart-pole: the settings above in its units (10 ms control period, state
+# (x, theta, x_dot, theta_dot), actions in [-1, 1] x 10 N), and what its benchmark rewards.
+_DMC_CARTPOLE = replace(
+    _CARTPOLE,
+    kipla=replace(_CARTPOLE.kipla, planner=replace(_CARTPOLE.kipla.planner, hold_steps=10)),
+    structure=ModelStructure(inputs=(1, 3), kinematic=((0, 2), (1, 3))),
+    # Episodes of 5 s (a swing-up and 3 s of balancing) and three stable successes: the suite's
+    # benchmark counts environment steps.  The GA runs three generations a step: with one, the
+    # controller often fell short of the top and swung once more (the same model scored 813
+    # over three suite episodes, 852 with two generations, 864 with three).
+    phase2=replace(
+        _CARTPOLE.phase2,
+        episode_seconds=5.0,
+        stable_episodes=3,
+        learning_noise=0.1,
+        mpc=replace(_CARTPOLE.phase2.mpc, block_steps=10, horizon_generations=3),
+    ),
+)
+
+PRESETS: dict[str, Preset] = {
+    "cartpole-swingup": _CARTPOLE,
+    "dmc:cartpole-swingup": _DMC_CARTPOLE,
     "mountain-car": Preset(
-        lwpr={"init_D": 5.0, "init_alpha": 50.0, "w_gen": 0.2, "diag_only": True},
+        lwpr=_LWPR,
         kipla=KiPLAConfig(
             max_iterations=60,
             match_tolerance=0.15,

@@ -128,15 +128,24 @@ def make(
     """A new plant and its task.
 
     Args:
-        name: one of :data:`TASKS` (``"cartpole-swingup"``, ``"mountain-car"``).
+        name: one of :data:`TASKS` (``"cartpole-swingup"``, ``"mountain-car"``), or a dm_control
+            suite task ``"dmc:<domain>-<task>"`` whose goal rompla knows
+            (:data:`rompla.dmc.SUITE_GOALS`; others: :func:`rompla.dmc.make_suite`).
         noise: process noise for the plant (off by default).
         rng: seed or generator of the plant's noise.
 
     Raises:
         ValueError: unknown task name.
     """
+    if name.startswith("dmc:"):
+        # dm_control is imported only when one of its tasks is asked for.
+        from rompla.dmc import make_suite
+
+        return make_suite(name, noise=noise, rng=rng)
     try:
         factory = TASKS[name]
     except KeyError:
-        raise ValueError(f"unknown task {name!r}; known tasks: {sorted(TASKS)}") from None
+        raise ValueError(
+            f"unknown task {name!r}; known tasks: {sorted(TASKS)} and dmc:<domain>-<task>"
+        ) from None
     return factory(noise=noise, rng=rng)

@@ -167,7 +167,9 @@ def test_goal_bias_selects_near_the_goal(goal_region):
 
 
 # -- the nearest-neighbour index ------------------------------------------------------------------
-@pytest.mark.parametrize("periodic", [[True, False, False], [False, False, False]])
+@pytest.mark.parametrize(
+    "periodic", [[True, False, False], [True, True, False], [False, False, False]]
+)
 def test_nearest_index_matches_brute_force_across_rebuilds(periodic):
     rng = np.random.default_rng(1)
     periodic = np.array(periodic)

@@ -130,3 +130,31 @@ def test_timestep_and_integrator_are_the_models(cartpole):
     plant, _ = cartpole
     assert plant.model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
     assert plant.frame_skip * plant.model.opt.timestep == pytest.approx(plant.dt)
+
+
+def test_compiled_rk4_is_rk4_of_the_vectorised_rate():
+    """The planners' compiled kernel computes what classical RK4 over ``cartpole_rate`` does."""
+    from rompla.cartpole import rk4_state
+
+    equations = CartPoleEquations(PAPER, dt=0.02, substeps=4)
+    rng = np.random.default_rng(7)
+    states = rng.uniform([-np.pi, -10, -5, -2.4], [np.pi, 10, 5, 2.4], (300, 4))
+    states[:20, 2] = 0.0  # the friction's sign at rest
+    forces = rng.uniform(-10, 10, (300, 1))
+    x, h = states.copy(), equations.dt / equations.substeps
+    for _ in range(equations.substeps):
+        k1 = cartpole_rate(x, forces, PAPER)
+        k2 = cartpole_rate(x + 0.5 * h * k1, forces, PAPER)
+        k3 = cartpole_rate(x + 0.5 * h * k2, forces, PAPER)
+        k4 = cartpole_rate(x + h * k3, forces, PAPER)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    ours = equations.next_state(states, forces)
+    np.testing.assert_allclose(ours, x, rtol=0, atol=1e-12)
+    one = rk4_state(*states[5], forces[5, 0], equations.constants, h, equations.substeps)
+    np.testing.assert_array_equal(one, ours[5])
+    # leading shapes and force shapes are the caller's
+    grid = equations.next_state(states[:6].reshape(2, 3, 4), forces[:6, 0].reshape(2, 3))
+    np.testing.assert_array_equal(grid.reshape(6, 4), ours[:6])
+    np.testing.assert_array_equal(equations.next_state(states[0], forces[0]), ours[0])
+    with pytest.raises(ValueError, match=r"\(\.\.\., 4\)"):
+        equations.next_state(states[:, :3], forces)

@@ -69,6 +69,21 @@ def test_a_plan_that_execution_does_not_follow_is_no_success():
     assert not record.success and record.divergence > kipla.config.match_tolerance
 
 
+def test_several_plans_per_iteration_execute_the_shortest():
+    plant, task = rompla.make("mountain-car")
+    model = TrueModel.of_plant(plant)
+    kipla = KiPLA(plant, task, model, config=_config(plans_per_iteration=4), rng=3)
+    kipla.iteration()
+    # The same four trees, grown from the same generator, one after the other.
+    planner = rompla.BlindRRT.for_plant(model, task, plant, config=kipla.config.planner, rng=3)
+    plans = [planner.plan(task.start) for _ in range(4)]
+    assert all(p.reached_goal for p in plans)
+    durations = sorted(p.duration_s for p in plans)
+    assert durations[0] < durations[-1]  # the trees differ, so choosing matters
+    assert kipla.last_plan.duration_s == durations[0]
+    assert kipla.history[-1].executed_steps == round(durations[0] / plant.dt)
+
+
 def test_same_seed_same_run():
     a, b = _new(seed=3, max_iterations=4), _new(seed=3, max_iterations=4)
     assert _untimed(a.run()) == _untimed(b.run())
@@ -173,5 +188,7 @@ def test_bad_config():
         KiPLAConfig(max_iterations=0)
     with pytest.raises(ValueError, match="match_tolerance"):
         KiPLAConfig(match_tolerance=0.0)
+    with pytest.raises(ValueError, match="plans_per_iteration"):
+        KiPLAConfig(plans_per_iteration=0)
     with pytest.raises(ValueError):
         BlindRRTConfig(n_candidates=0)

@@ -1,5 +1,6 @@
 """The plant interface, on the cart-pole, the mountain car and small inline MJCF models."""
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -244,6 +245,34 @@ class TestBadInput:
         path.write_text(ARM_XML.split("<actuator>")[0] + "</mujoco>")
         with pytest.raises(ValueError, match="no actuator"):
             MujocoPlant(path)
+
+    def test_free_joint_needs_an_explicit_state(self):
+        # A ball on a free joint beside the arm: its 7 + 6 coordinates are no scalar state.
+        xml = ARM_XML.replace(
+            "<worldbody>",
+            '<worldbody><body name="ball"><freejoint/><geom size="0.1"/></body>',
+        )
+        model = mujoco.MjModel.from_xml_string(xml)
+        with pytest.raises(ValueError, match="free or ball joints"):
+            MujocoPlant(model)
+        chosen = [StateVariable("elbow", "elbow", "pos"), StateVariable("w", "elbow", "vel")]
+        assert MujocoPlant(model, state=chosen).state_dim == 2
+
+    def test_force_noise_needs_joint_actuators(self, arm):
+        xml = (
+            ARM_XML.replace('<motor joint="shoulder" ctrlrange="-2 2"/>', "")
+            .replace(
+                "</worldbody>",
+                '<site name="tip" pos="0 0 -1"/></worldbody>',
+            )
+            .replace(
+                '<motor name="elbow_motor" joint="elbow" ctrlrange="-1 1"/>',
+                '<motor name="push" site="tip" gear="1 0 0 0 0 0" ctrlrange="-1 1"/>',
+            )
+        )
+        plant = MujocoPlant(mujoco.MjModel.from_xml_string(xml))
+        with pytest.raises(ValueError, match="'push' drives a tendon, site or body"):
+            plant.set_noise(ProcessNoise(force_std=0.1))
 
     def test_unknown_joint(self, arm):
         with pytest.raises(ValueError, match="no joint named 'wrist'"):

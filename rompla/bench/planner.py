@@ -12,10 +12,10 @@ cannot be made identical, and how it differs:
   ``SO2`` space and the other three (weight-scaled) coordinates in one ``R^3`` space its metric is
   ``w_theta |wrap(dtheta)| + ||w * d(theta_dot, x_dot, x)||``, where Blind-RRT uses the task's
   Euclidean ``||w * wrap(d)||``;
-- propagator: OMPL calls Python once per control period of a single state, so by default it
-  gets a scalar ``math`` port of :class:`~rompla.cartpole.CartPoleEquations` (checked against it
-  to 1e-9 at start), much faster per state than the numpy equations Blind-RRT evaluates in
-  batches; ``ompl_propagator="numpy"`` gives it ``CartPoleEquations.next_state`` itself;
+- propagator: both run the compiled RK4 of :class:`~rompla.cartpole.CartPoleEquations`:
+  Blind-RRT on batches of candidates (``rk4_states``), OMPL, which calls Python once per control
+  period of a single state, on one state per call (``rk4_state``, about 1 us a call, ten times
+  faster than the same equations in plain-``math`` Python);
 - goal sampling: OMPL's goal is a sampleable region drawing uniformly in the goal box, as
   Blind-RRT's ``goal_region`` option does.
 """
@@ -29,7 +29,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from rompla.cartpole import CartPoleEquations, CartPoleParams
+from rompla.cartpole import CartPoleEquations, CartPoleParams, rk4_state
 from rompla.learning.model import TrueModel
 from rompla.planning import BlindRRT, BlindRRTConfig
 from rompla.registry import make
@@ -38,58 +38,15 @@ from rompla.utils import wrap_angles
 
 __all__ = ["BENCH_CONFIG", "expansion_rates", "format_table", "run"]
 
-#: The Blind-RRT settings benchmarked (tuned on the cart-pole swing-up; see the module notes).
+#: The Blind-RRT settings benchmarked.  Tuned on trials with seeds 1000-1049 (the bench uses 0-19):
+#: median time to a solution from x = 2 was 0.28 s with 10 candidates in batches of 16, 0.16 s
+#: with 10 in 32, 0.13 s with 5 in 16, 0.10 s with 5 in 32, 0.14 s with 5 in 64, 0.09 s with 3
+#: in 32; five candidates keep more of the farthest-branch rule's choice than three.
 BENCH_CONFIG = BlindRRTConfig(
-    n_candidates=10, hold_steps=5, goal_bias=0.2, goal_region=True, batch_size=16, max_nodes=10**7
+    n_candidates=5, hold_steps=5, goal_bias=0.2, goal_region=True, batch_size=32, max_nodes=10**7
 )
 
 OMPL_PLANNERS = ("RRT", "KPIECE1", "EST")
-
-
-def _scalar_step(params: CartPoleParams, dt: float, substeps: int) -> Callable:
-    """Eqs. 5-6 under RK4 for one state, in plain floats: ``step(th, thd, xd, x, f) -> tuple``."""
-    mc, mp, ell, g = params.cart_mass, params.pole_mass, params.half_length, params.gravity
-    muc, mup = params.cart_friction, params.pole_friction
-    total = mc + mp
-    h = dt / substeps
-
-    def rate(th: float, thd: float, xd: float, f: float) -> tuple[float, float]:
-        s, c = math.sin(th), math.cos(th)
-        friction = muc * ((xd > 0) - (xd < 0))
-        thdd = (
-            g * s + c * (-f - mp * ell * thd * thd * s + friction) / total - mup * thd / (mp * ell)
-        ) / (ell * (4.0 / 3.0 - mp * c * c / total))
-        xdd = (f + mp * ell * (thd * thd * s - thdd * c) - friction) / total
-        return thdd, xdd
-
-    def step(th: float, thd: float, xd: float, x: float, f: float) -> tuple[float, ...]:
-        for _ in range(substeps):
-            a1, b1 = rate(th, thd, xd, f)
-            th2, thd2, xd2 = th + 0.5 * h * thd, thd + 0.5 * h * a1, xd + 0.5 * h * b1
-            a2, b2 = rate(th2, thd2, xd2, f)
-            th3, thd3, xd3 = th + 0.5 * h * thd2, thd + 0.5 * h * a2, xd + 0.5 * h * b2
-            a3, b3 = rate(th3, thd3, xd3, f)
-            th4, thd4, xd4 = th + h * thd3, thd + h * a3, xd + h * b3
-            a4, b4 = rate(th4, thd4, xd4, f)
-            th, thd, xd, x = (
-                th + h / 6 * (thd + 2 * thd2 + 2 * thd3 + thd4),
-                thd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4),
-                xd + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4),
-                x + h / 6 * (xd + 2 * xd2 + 2 * xd3 + xd4),
-            )
-        return th, thd, xd, x
-
-    return step
-
-
-def _check_scalar_step(step: Callable, equations: CartPoleEquations, seed: int) -> None:
-    rng = np.random.default_rng(seed)
-    states = rng.uniform([-np.pi, -10, -5, -2.4], [np.pi, 10, 5, 2.4], (50, 4))
-    forces = rng.uniform(-10, 10, (50, 1))
-    reference = equations.next_state(states, forces)
-    mine = np.array([step(*map(float, s), float(f[0])) for s, f in zip(states, forces)])
-    if not np.allclose(mine, reference, rtol=0, atol=1e-9):
-        raise RuntimeError("the scalar cart-pole propagator disagrees with CartPoleEquations")
 
 
 def _summary(trials: list[dict]) -> dict:
@@ -132,9 +89,7 @@ def _blind_rrt_trials(
 class _Ompl:
     """The cart-pole swing-up as an ``ompl.control`` problem, one fresh setup per trial."""
 
-    def __init__(
-        self, plant, task: Task, *, hold_steps: int, seed: int, propagator: str = "scalar"
-    ) -> None:
+    def __init__(self, plant, task: Task, *, hold_steps: int, seed: int) -> None:
         from ompl import base as ob
         from ompl import control as oc
         from ompl import util as ou
@@ -147,18 +102,13 @@ class _Ompl:
         equations = CartPoleEquations(
             CartPoleParams.from_model(plant.model), dt=plant.dt, substeps=plant.frame_skip
         )
-        if propagator == "scalar":
-            self.step = _scalar_step(equations.params, plant.dt, plant.frame_skip)
-            _check_scalar_step(self.step, equations, seed)
-        elif propagator == "numpy":
-            # The very function Blind-RRT's model evaluates, called on one state at a time.
-            def numpy_step(*state_and_force: float) -> tuple[float, ...]:
-                *state, force = state_and_force
-                return tuple(equations.next_state(np.array(state), np.array([force])).tolist())
+        constants, substeps = equations.constants, equations.substeps
+        h = plant.dt / substeps
 
-            self.step = numpy_step
-        else:
-            raise ValueError(f"propagator must be 'scalar' or 'numpy', got {propagator!r}")
+        def step(th: float, thd: float, xd: float, x: float, f: float) -> tuple:
+            return rk4_state(th, thd, xd, x, f, constants, h, substeps)
+
+        self.step = step
         self.w = np.asarray(task.weights, dtype=float)
         self.rng = np.random.default_rng(seed)
         self.rail = float(plant.state_high[3])
@@ -271,7 +221,6 @@ def run(
     starts_x: tuple[float, ...] = (2.0, 0.0),
     planners: tuple[str, ...] = OMPL_PLANNERS,
     config: BlindRRTConfig = BENCH_CONFIG,
-    ompl_propagator: str = "scalar",
     callback: Callable[[str, dict], None] | None = None,
 ) -> dict:
     """Run every planner ``trials`` times from each start on the cart-pole swing-up.
@@ -284,8 +233,6 @@ def run(
             own start is x = 2.
         planners: OMPL planners to compare (names in ``ompl.control``).
         config: the Blind-RRT settings (``max_time_s`` is replaced by ``time_limit``).
-        ompl_propagator: ``"scalar"``, the equations in plain floats (OMPL's best case), or
-            ``"numpy"``, :meth:`CartPoleEquations.next_state` itself on one state per call.
         callback: ``callback(label, summary)`` after each planner-and-start block.
 
     Returns:
@@ -297,11 +244,7 @@ def run(
     plant, task = make("cartpole-swingup")
     hold = config.holds[0]
     try:
-        ompl = (
-            _Ompl(plant, task, hold_steps=hold, seed=seed, propagator=ompl_propagator)
-            if planners
-            else None
-        )
+        ompl = _Ompl(plant, task, hold_steps=hold, seed=seed) if planners else None
         ompl_error = None if planners else "not requested"
     except ImportError as err:
         ompl, ompl_error = None, f"unavailable ({err})"
@@ -339,7 +282,7 @@ def run(
             "batch_size": config.batch_size,
             "goal_region": config.goal_region,
         },
-        "ompl": f"available, {ompl_propagator} propagator" if ompl is not None else ompl_error,
+        "ompl": "available, the compiled propagator" if ompl is not None else ompl_error,
         "results": results,
     }
 

@@ -338,8 +338,10 @@ class _Search:
         self.edge_steps[sl] = steps
         self.edge_states[sl] = np.nan
         if edges is not None:
-            for j in range(m):
-                self.edge_states[self.n + j, : steps[j]] = edges[j, : steps[j]]
+            # Steps past an edge's own length are NaN in `edges` or overwritten here with NaN.
+            longest = int(steps.max())
+            self.edge_states[sl, :longest] = edges[:, :longest]
+            self.edge_states[sl][np.arange(self.max_hold)[None, :] >= steps[:, None]] = np.nan
         self.n += m
         self.index.add(states)
         self.best = min(self.best, float(np.min(self.planner.task.distance(states))))

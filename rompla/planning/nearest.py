@@ -3,16 +3,20 @@
 The metric is ``d(a, b) = || w * wrap(a - b) ||``, the one :meth:`rompla.task.Task.distance` uses.
 Points are stored in weight-scaled coordinates, where the metric is plain Euclidean and each angle
 lives on a circle of circumference ``2 pi w``: exactly the torus ``scipy.spatial.cKDTree`` searches
-with its ``boxsize`` option.  The points added since the last build are searched by vectorised
-brute force, and the k-d tree is rebuilt once they outnumber ``tail_factor * sqrt(n)``: a tail
-growing with ``n`` itself (rebuilding at each doubling) would make every query O(n), while a
-``sqrt(n)`` tail balances its O(sqrt n) brute-force scan against the O(sqrt(n) log n) amortised
+with its ``boxsize`` option.  With a single angle (the cart-pole's, a pendulum's) a plain tree is
+searched instead, about twice as fast, and a query whose nearest point is farther than its
+distance to the seam of the circle is searched once more shifted by one period: across the seam
+is the only place a nearer point can be.  The points added since the last build are searched by
+compiled brute force, and the k-d tree is rebuilt once they outnumber ``tail_factor * sqrt(n)``:
+a tail growing with ``n`` itself (rebuilding at each doubling) would make every query O(n), while
+a ``sqrt(n)`` tail balances its O(sqrt n) brute-force scan against the O(sqrt(n) log n) amortised
 rebuild cost per point.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 __all__ = ["NearestIndex"]
@@ -39,8 +43,8 @@ class NearestIndex:
         periodic: np.ndarray,
         *,
         capacity: int = 1024,
-        min_brute: int = 256,
-        tail_factor: float = 4.0,
+        min_brute: int = 128,
+        tail_factor: float = 2.0,
     ) -> None:
         weights = np.asarray(weights, dtype=float)
         periodic = np.asarray(periodic, dtype=bool)
@@ -103,21 +107,32 @@ class NearestIndex:
             self._rebuild()
 
     def _rebuild(self) -> None:
-        box = self._box if np.any(self._wrapped) else None
+        box = self._box if np.count_nonzero(self._wrapped) > 1 else None
         # copy_data: the preallocated buffer is overwritten when it grows.
         self._tree = cKDTree(self._points[: self._n], boxsize=box, copy_data=True)
         self._n_indexed = self._n
         self.n_rebuilds += 1
 
     def _brute(self, queries: np.ndarray, start: int) -> tuple[np.ndarray, np.ndarray]:
-        diff = queries[:, None, :] - self._points[None, start : self._n, :]
-        if np.any(self._wrapped):
-            box = self._box[self._wrapped]
-            d = np.abs(diff[..., self._wrapped])
-            diff[..., self._wrapped] = np.minimum(d, box - d)
-        sq = np.einsum("qnd,qnd->qn", diff, diff)
-        best = np.argmin(sq, axis=1)
-        return np.sqrt(sq[np.arange(queries.shape[0]), best]), best + start
+        dist, idx = _brute_nearest(queries, self._points[start : self._n], self._box)
+        return dist, idx + start
+
+    def _query_tree(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        dist, idx = self._tree.query(queries)
+        if np.count_nonzero(self._wrapped) != 1:
+            return dist, idx  # no angle, or a torus tree
+        k = int(np.flatnonzero(self._wrapped)[0])
+        period = self._box[k]
+        angle = queries[:, k]
+        seam = np.minimum(angle, period - angle)
+        again = np.flatnonzero(seam < dist)
+        if again.size:
+            shifted = queries[again].copy()
+            shifted[:, k] += np.where(angle[again] < period / 2, period, -period)
+            d2, i2 = self._tree.query(shifted)
+            closer = d2 < dist[again]
+            dist[again[closer]], idx[again[closer]] = d2[closer], i2[closer]
+        return dist, idx
 
     def query(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Nearest stored point of each query.
@@ -139,10 +154,35 @@ class NearestIndex:
         queries = self._scale(states)
         if self._tree is None:
             return self._brute(queries, 0)
-        dist, idx = self._tree.query(queries)
+        dist, idx = self._query_tree(queries)
         if self._n > self._n_indexed:
             recent_dist, recent_idx = self._brute(queries, self._n_indexed)
             closer = recent_dist < dist
             dist = np.where(closer, recent_dist, dist)
             idx = np.where(closer, recent_idx, idx)
         return np.asarray(dist, dtype=float), np.asarray(idx, dtype=np.intp)
+
+
+@njit(cache=True)
+def _brute_nearest(queries, points, box):
+    """Nearest of ``points`` (m, d) to each query (q, d) on the torus ``box`` (0: not periodic).
+
+    Compiled because the planners query a few hundred recent points per call many thousand
+    times, where numpy's (q, m, d) temporaries cost more than the arithmetic.
+    """
+    q, m, d = queries.shape[0], points.shape[0], points.shape[1]
+    dist = np.empty(q)
+    idx = np.empty(q, dtype=np.intp)
+    for i in range(q):
+        best, arg = np.inf, 0
+        for j in range(m):
+            sq = 0.0
+            for k in range(d):
+                diff = abs(queries[i, k] - points[j, k])
+                if box[k] > 0.0 and box[k] - diff < diff:
+                    diff = box[k] - diff
+                sq += diff * diff
+            if sq < best:
+                best, arg = sq, j
+        dist[i], idx[i] = np.sqrt(best), arg
+    return dist, idx

@@ -1,0 +1,135 @@
+"""dm_control suite tasks as plants: the adapter against the suite's own stepping and reward."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from rompla import make
+from rompla.dmc import DmControlPlant, load_environment, make_suite, suite_score
+from rompla.pipeline import learn_phase1
+from rompla.presets import preset
+
+
+@pytest.fixture(scope="module")
+def cartpole() -> tuple:
+    return make("dmc:cartpole-swingup")
+
+
+def _env_at(state: np.ndarray, seed: int = 3):
+    """A fresh suite environment put into ``state`` (slider, hinge, their velocities)."""
+    env = load_environment("cartpole", "swingup", seed=seed)
+    env.reset()
+    with env.physics.reset_context():
+        env.physics.data.qpos[:] = state[:2]
+        env.physics.data.qvel[:] = state[2:]
+    return env
+
+
+def test_state_round_trips_through_the_environments_physics(cartpole) -> None:
+    plant, _ = cartpole
+    state = np.array([0.4, -2.5, 0.3, -1.2])
+    assert np.array_equal(plant.reset(state), state)
+    np.testing.assert_array_equal(plant.state, state)
+    # The plant steps the environment's own simulator: one state, not a copy.
+    np.testing.assert_array_equal(plant.env.physics.data.qpos, state[:2])
+    np.testing.assert_array_equal(plant.env.physics.data.qvel, state[2:])
+    np.testing.assert_array_equal(plant.state_of(plant.env.physics), state)
+
+
+def test_bounds_and_period_come_from_the_environment(cartpole) -> None:
+    plant, _ = cartpole
+    spec = plant.env.action_spec()
+    np.testing.assert_array_equal(plant.action_low, spec.minimum)
+    np.testing.assert_array_equal(plant.action_high, spec.maximum)
+    assert plant.dt == pytest.approx(plant.env.control_timestep())
+    assert plant.state_names == ("slider", "hinge_1", "slider_dot", "hinge_1_dot")
+    np.testing.assert_array_equal(plant.periodic, [False, True, False, False])
+    np.testing.assert_array_equal(plant.state_high[:1], plant.env.physics.model.jnt_range[0, 1:])
+
+
+def test_step_and_rollout_match_the_suites_own_step(cartpole) -> None:
+    plant, _ = cartpole
+    start = np.array([0.3, 2.0, -0.5, 1.0])
+    actions = np.linspace(0.9, -0.9, 12)[:, None]
+    env = _env_at(start)
+    plant.reset(start)
+    for action in actions:
+        state, valid = plant.step(action)
+        env.step(action)
+        np.testing.assert_allclose(state, plant.state_of(env.physics), rtol=0, atol=1e-12)
+        assert valid
+    trajectory, valid = plant.rollout(start, actions)
+    np.testing.assert_allclose(trajectory[0, -1], state, rtol=0, atol=1e-12)
+    assert valid.all()
+
+
+def test_actions_are_clipped_to_the_action_spec(cartpole) -> None:
+    plant, _ = cartpole
+    start = np.array([0.0, 3.0, 0.0, 0.0])
+    plant.reset(start)
+    beyond, _ = plant.step(np.array([7.0]))
+    plant.reset(start)
+    at_bound, _ = plant.step(plant.action_high)
+    np.testing.assert_array_equal(beyond, at_bound)
+    with pytest.raises(ValueError, match="action"):
+        plant.step(np.array([np.nan]))
+
+
+def test_start_is_the_environments_initial_state(cartpole) -> None:
+    _, task = cartpole
+    # The suite hangs the pole at pi + 0.01 N(0, 1) with the cart at 0.01 N(0, 1).
+    assert abs(abs(task.start[1]) - np.pi) < 0.05
+    assert abs(task.start[0]) < 0.05 and np.all(np.abs(task.start[2:]) < 0.05)
+    again = DmControlPlant("cartpole", "swingup", seed=0).initial_state()
+    np.testing.assert_array_equal(again, task.start)
+    assert not np.array_equal(DmControlPlant("cartpole", "swingup", seed=1).initial_state(), again)
+
+
+def test_bad_names_raise_clear_errors() -> None:
+    with pytest.raises(ValueError, match="no task"):
+        make("dmc:cartpole-fly")
+    with pytest.raises(ValueError, match="dmc:<domain>-<task>"):
+        make_suite("dmc:cartpole")
+    with pytest.raises(ValueError, match="knows no goal"):
+        make("dmc:cartpole-balance")
+
+
+def test_suite_score_sums_the_suites_reward_over_its_episodes(cartpole) -> None:
+    plant, _ = cartpole
+
+    class Push:
+        """Pushes right: a controller with no state of its own."""
+
+        def reset(self) -> None:
+            pass
+
+        def act(self, state: np.ndarray) -> np.ndarray:
+            assert state.shape == (4,)
+            return np.array([0.5])
+
+    score = suite_score(Push(), plant, episodes=2, seed=5)
+    assert score["episode_steps"] == [1000, 1000]
+    for i, got in enumerate(score["returns"]):
+        env = load_environment("cartpole", "swingup", seed=5 + i)
+        step, total = env.reset(), 0.0
+        while not step.last():
+            step = env.step([0.5])
+            total += step.reward
+        assert got == pytest.approx(total, rel=1e-12)
+    assert score["mean_return"] == pytest.approx(np.mean(score["returns"]))
+
+
+def test_kipla_learns_the_suite_swingup_from_scratch() -> None:
+    plant, task = make("dmc:cartpole-swingup")
+    config = replace(preset(task.name).kipla, max_iterations=40)
+    kipla = learn_phase1(plant, task, config=config, seed=0)
+    assert kipla.solved
+    assert task.is_goal(kipla.last_execution.states[-1])
+    # The run is judged on the suite's own simulator: replay the actions in a fresh environment.
+    env = _env_at(task.start)
+    for action in kipla.last_execution.actions:
+        env.step(action)
+    assert task.is_goal(plant.wrap(plant.state_of(env.physics)))
