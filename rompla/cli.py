@@ -227,11 +227,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     else:
         from rompla.bench import planner as bench
 
-        result = bench.run(
-            trials=args.trials,
-            time_limit=args.time_limit,
-            planners=tuple(p for p in args.ompl_planners.split(",") if p),
-        )
+        if args.expansions:
+            result = bench.expansion_rates(batch_size=args.batch_size)
+        else:
+            result = bench.run(
+                trials=args.trials,
+                time_limit=args.time_limit,
+                planners=tuple(p for p in args.ompl_planners.split(",") if p),
+            )
     print(bench.format_table(result))
     _write_json(args.json, result)
     return 0
@@ -324,6 +327,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="RRT,KPIECE1,EST",
         help="planner: OMPL planners beside Blind-RRT, comma-separated ('' for none)",
     )
+    p.add_argument(
+        "--expansions",
+        action="store_true",
+        help="planner: Blind-RRT's own expansions/s at 1k, 10k and 100k nodes instead",
+    )
+    p.add_argument("--batch-size", type=int, default=1, help="planner --expansions: batch size")
     p.add_argument("--quick", action="store_true", help="lwpr: a reduced run (smoke test)")
     p.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     p.set_defaults(run=_cmd_bench)

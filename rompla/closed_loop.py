@@ -218,6 +218,10 @@ class Phase2Config:
         replay_passes: extra passes of the model over all phase-2 transitions after each
             episode (LWPR's local regressions converge over several passes).
         smoothing_order: polynomial order of the reference (default: the paper's 80 % rule).
+        max_goal_lag: an episode succeeds only if it enters the goal region at most this many
+            seconds after the reference ends (None: at any time).  A controller that falls short
+            of the top and swings up once more still ends balanced, but it has not tracked the
+            reference; with a lag bound such an episode is a failure and learning goes on.
         mpc: GAL-MPC options.
     """
 
@@ -228,6 +232,7 @@ class Phase2Config:
     learning_noise: float = 0.0
     replay_passes: int = 0
     smoothing_order: int | None = None
+    max_goal_lag: float | None = None
     mpc: GALMPCConfig = field(default_factory=GALMPCConfig)
 
     def __post_init__(self) -> None:
@@ -237,6 +242,8 @@ class Phase2Config:
             raise ValueError("need episode_seconds > 0, mse_rtol > 0 and learning_noise >= 0")
         if self.replay_passes < 0:
             raise ValueError(f"replay_passes must be >= 0, got {self.replay_passes}")
+        if self.max_goal_lag is not None and not self.max_goal_lag >= 0:
+            raise ValueError(f"max_goal_lag must be >= 0 or None, got {self.max_goal_lag}")
 
 
 @dataclass
@@ -334,9 +341,11 @@ class ClosedLoopLearner:
             replay_passes=self.config.replay_passes,
             rng=self.rng,
         )
+        lag = self.config.max_goal_lag
+        on_time = lag is None or record.goal_time <= self.controller.reference_times[-1] + lag
         summary = EpisodeSummary(
             episode=len(self.history) + 1,
-            success=record.success,
+            success=bool(record.success and on_time),
             reached_goal=record.reached_goal,
             balanced=record.balanced,
             valid=record.valid,

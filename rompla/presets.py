@@ -74,12 +74,16 @@ _DMC_CARTPOLE = replace(
     # Episodes of 5 s (a swing-up and 3 s of balancing) and three stable successes: the suite's
     # benchmark counts environment steps.  The GA runs three generations a step: with one, the
     # controller often fell short of the top and swung once more (the same model scored 813
-    # over three suite episodes, 852 with two generations, 864 with three).
+    # over three suite episodes, 852 with two generations, 864 with three); such an episode
+    # ends balanced but late, so it counts as a failure (max_goal_lag).  Seeds 0-3: suite
+    # return 858 / 833 / 774 / 768 after 8.6k / 8.1k / 7.3k / 13.2k env steps; the two low ones
+    # track their phase-1 swing-ups closely, which are 1 s slower.
     phase2=replace(
         _CARTPOLE.phase2,
         episode_seconds=5.0,
         stable_episodes=3,
         learning_noise=0.1,
+        max_goal_lag=0.5,
         mpc=replace(_CARTPOLE.phase2.mpc, block_steps=10, horizon_generations=3),
     ),
 )

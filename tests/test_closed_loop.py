@@ -1,5 +1,6 @@
 """Phase 2 and the whole pipeline: controllers, closed-loop learning, resume, evaluation."""
 
+import copy
 import json
 from dataclasses import asdict, replace
 
@@ -146,6 +147,34 @@ def test_phase2_learns_from_every_episode():
     assert learner.real_interaction_s == pytest.approx(steps * plant.dt)
 
 
+def test_a_late_goal_is_no_success_under_a_lag_bound(mountain_car_run):
+    out, _ = mountain_car_run
+    learned = load_controller(out)
+    # Half the learned reference: the controller then reaches the flag after it ends.
+    half = len(learned.reference_times) // 2
+    runs = {}
+    for lag in (None, 0.0, 1e6):
+        plant, task = rompla.make("mountain-car")
+        controller = Controller(
+            copy.deepcopy(learned.model),  # each episode learns into its own copy
+            task,
+            learned.reference_times[:half],
+            learned.reference_states[:half],
+            config=learned.config,
+            seed=0,
+            **learned.bounds,
+        )
+        config = Phase2Config(max_episodes=1, episode_seconds=200.0, max_goal_lag=lag)
+        learner = ClosedLoopLearner(plant, task, controller, config=config, rng=0)
+        runs[lag] = (learner.episode(), learner.last_record)
+    episode, record = runs[None]
+    assert episode.success and record.success
+    assert record.goal_time > learned.reference_times[half - 1]
+    assert runs[0.0][1].goal_time == record.goal_time  # the same episode, seed for seed
+    assert not runs[0.0][0].success
+    assert runs[1e6][0].success
+
+
 def test_solved_needs_stable_successes():
     plant, task, controller = _mc_reference_controller()
     learner = ClosedLoopLearner(plant, task, controller, config=Phase2Config(stable_episodes=2))
@@ -191,6 +220,8 @@ def test_bad_phase2_config():
         Phase2Config(max_episodes=0)
     with pytest.raises(ValueError):
         Phase2Config(learning_noise=-1.0)
+    with pytest.raises(ValueError, match="max_goal_lag"):
+        Phase2Config(max_goal_lag=-1.0)
 
 
 def test_make_reference_keeps_the_ends(cartpole):
