@@ -281,15 +281,8 @@ class GymnasiumPlant(PlantBase):
         return state
 
     def rollout(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Noise-free open-loop rollouts from many start states.
-
-        Args:
-            states: start states, shape (N, nx) or (nx,).
-            actions: action sequences, shape (N, T, nu) or (T, nu) (shared by all starts).
-
-        Returns:
-            ``(trajectories, valid)`` of shapes (N, T+1, nx) and (N, T+1); ``valid[i, t]`` is
-            False from the first invalid or terminated state of rollout ``i`` on.
+        """As :meth:`PlantBase.rollout` (batched for MuJoCo envs); a terminated env ends a
+        rollout's valid part.
 
         Raises:
             ValueError: bad shapes, or a plant in observation mode.
