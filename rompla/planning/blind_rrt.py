@@ -338,10 +338,8 @@ class _Search:
         self.edge_steps[sl] = steps
         self.edge_states[sl] = np.nan
         if edges is not None:
-            # Steps past an edge's own length are NaN in `edges` or overwritten here with NaN.
-            longest = int(steps.max())
-            self.edge_states[sl, :longest] = edges[:, :longest]
-            self.edge_states[sl][np.arange(self.max_hold)[None, :] >= steps[:, None]] = np.nan
+            kept = np.arange(edges.shape[1]) < steps[:, None]  # (m, h): each edge's own steps
+            self.edge_states[sl, : edges.shape[1]][kept] = edges[kept]
         self.n += m
         self.index.add(states)
         self.best = min(self.best, float(np.min(self.planner.task.distance(states))))

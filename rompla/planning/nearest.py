@@ -67,6 +67,11 @@ class NearestIndex:
         # The torus period of each scaled periodic dimension; 0 means "not periodic" to cKDTree.
         self._box = np.where(periodic, 2 * np.pi * weights, 0.0)
         self._wrapped = periodic & (self._box > 0)
+        # With one angle the tree is plain and its seam is searched by hand (``_query_tree``);
+        # with more, the tree is a torus.
+        angles = np.flatnonzero(self._wrapped)
+        self._seam = int(angles[0]) if angles.size == 1 else None
+        self._torus = self._box if angles.size > 1 else None
         self._points = np.empty((capacity, weights.size))
         self._n = 0
         self._n_indexed = 0
@@ -107,9 +112,8 @@ class NearestIndex:
             self._rebuild()
 
     def _rebuild(self) -> None:
-        box = self._box if np.count_nonzero(self._wrapped) > 1 else None
         # copy_data: the preallocated buffer is overwritten when it grows.
-        self._tree = cKDTree(self._points[: self._n], boxsize=box, copy_data=True)
+        self._tree = cKDTree(self._points[: self._n], boxsize=self._torus, copy_data=True)
         self._n_indexed = self._n
         self.n_rebuilds += 1
 
@@ -119,9 +123,9 @@ class NearestIndex:
 
     def _query_tree(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         dist, idx = self._tree.query(queries)
-        if np.count_nonzero(self._wrapped) != 1:
+        if self._seam is None:
             return dist, idx  # no angle, or a torus tree
-        k = int(np.flatnonzero(self._wrapped)[0])
+        k = self._seam
         period = self._box[k]
         angle = queries[:, k]
         seam = np.minimum(angle, period - angle)
