@@ -156,6 +156,27 @@ class CartPoleEquations:
         )
         return out.reshape(x.shape)
 
+    def held_states(self, states: np.ndarray, forces: np.ndarray, steps: int) -> np.ndarray:
+        """The states after each of ``steps`` control periods with the forces held.
+
+        Args:
+            states: shape (N, 4).
+            forces: shape (N,) or (N, 1).
+            steps: control periods, >= 1.
+
+        Returns:
+            Shape (steps, N, 4), as ``steps`` calls of :meth:`next_state`; angles not wrapped.
+        """
+        x = np.asarray(states, dtype=float)
+        force = np.asarray(forces, dtype=float).reshape(-1)
+        if x.ndim != 2 or x.shape[1] != 4 or force.shape != (x.shape[0],):
+            raise ValueError(
+                f"need states (N, 4) and forces (N,), got {x.shape} and {np.shape(forces)}"
+            )
+        if int(steps) != steps or steps < 1:
+            raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+        return rk4_held(x, force, self.constants, self.dt / self.substeps, self.substeps, steps)
+
 
 # The planners propagate thousands of short branches per second through these equations; numpy's
 # per-call overhead on (N, 4) arrays cost more than the arithmetic, so the RK4 loop is compiled.
@@ -237,4 +258,17 @@ def rk4_states(states, forces, c, h, substeps):
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = _rk4(
             s[0], s[1], s[2], s[3], forces[i], k, h, substeps
         )
+    return out
+
+
+@njit(cache=True)
+def rk4_held(states, forces, c, h, substeps, steps):
+    """``rk4_states`` applied ``steps`` times with the forces held; returns (steps, N, 4)."""
+    k = _derived(c)
+    out = np.empty((steps, states.shape[0], 4))
+    for i in range(states.shape[0]):
+        th, thd, xd, x = states[i, 0], states[i, 1], states[i, 2], states[i, 3]
+        for t in range(steps):
+            th, thd, xd, x = _rk4(th, thd, xd, x, forces[i], k, h, substeps)
+            out[t, i, 0], out[t, i, 1], out[t, i, 2], out[t, i, 3] = th, thd, xd, x
     return out

@@ -55,6 +55,8 @@ def _brute_nearest(points, queries, weights, periodic):
 class _Recording(TrueModel):
     """The integrator, remembering every batch it was asked to predict."""
 
+    predict_held = None  # planners then step it period by period, and each step is recorded
+
     def __init__(self, dt: float) -> None:
         super().__init__(
             lambda x, u: x + u * dt, state_dim=2, action_dim=2, dt=dt, periodic=np.zeros(2, bool)
@@ -167,16 +169,17 @@ def test_goal_bias_selects_near_the_goal(goal_region):
 
 
 # -- the nearest-neighbour index ------------------------------------------------------------------
+@pytest.mark.parametrize("leaf_size", [1, 3, 16])
 @pytest.mark.parametrize(
     "periodic", [[True, False, False], [True, True, False], [False, False, False]]
 )
-def test_nearest_index_matches_brute_force_across_rebuilds(periodic):
+def test_nearest_index_matches_brute_force_as_it_grows(periodic, leaf_size):
     rng = np.random.default_rng(1)
     periodic = np.array(periodic)
     weights = np.array([0.7, 2.0, 0.0])  # a zero weight: that dimension must be ignored
-    index = NearestIndex(weights, periodic, capacity=8, min_brute=16, tail_factor=1.0)
+    index = NearestIndex(weights, periodic, capacity=8, leaf_size=leaf_size)
     points = np.empty((0, 3))
-    for _ in range(12):  # batches of uneven size: rebuilds and a non-empty brute-force tail
+    for _ in range(12):  # batches of uneven size, so leaves split inside and between them
         batch = rng.uniform(-np.pi, np.pi, (int(rng.integers(1, 60)), 3))
         index.add(batch)
         points = np.vstack([points, batch])
@@ -189,7 +192,26 @@ def test_nearest_index_matches_brute_force_across_rebuilds(periodic):
         d_ref, i_ref = _brute_nearest(points, queries, weights, periodic)
         np.testing.assert_allclose(d, d_ref, rtol=1e-12, atol=1e-12)
         np.testing.assert_array_equal(i, i_ref)
-    assert index.n_rebuilds >= 3 and len(index) == points.shape[0]
+    assert len(index) == points.shape[0]
+    assert index.depth >= 3  # it did split, so the search crossed leaves
+
+
+def test_nearest_index_ties_go_to_the_earliest_point():
+    """An untrained model piles branches onto their parents: equal points must not change the
+    answer, nor grow the tree without bound."""
+    rng = np.random.default_rng(2)
+    index = NearestIndex(np.ones(2), np.array([True, False]), leaf_size=4)
+    copies = []
+    for _ in range(30):
+        others = rng.uniform(-3, 3, (int(rng.integers(0, 5)), 2))
+        index.add(others)
+        copies.append(len(index))
+        index.add(np.array([[0.5, 0.5], [0.5, 0.5], [0.5, 0.5]]))
+    d, i = index.query(np.array([[0.5, 0.5], [0.5 + 2 * np.pi, 0.5]]))
+    np.testing.assert_array_equal(i, [copies[0], copies[0]])
+    np.testing.assert_allclose(d, 0.0, atol=1e-12)
+    # Copies beyond a leaf's size are not stored, so they do not deepen the tree.
+    assert index.depth <= 2 * np.log2(len(index))
 
 
 def test_nearest_index_wraps_the_seam():
@@ -209,6 +231,14 @@ def test_nearest_index_rejects_bad_input():
     index.add(np.zeros(2))
     with pytest.raises(ValueError, match="shape"):
         index.query(np.zeros((1, 3)))
+    with pytest.raises(ValueError, match="shape"):
+        index.add(np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="finite"):
+        index.add(np.array([[np.nan, 0.0]]))
+    with pytest.raises(ValueError, match="finite"):
+        index.query(np.array([[0.0, np.inf]]))
+    with pytest.raises(ValueError, match="leaf_size"):
+        NearestIndex(np.ones(2), np.zeros(2, bool), leaf_size=0)
 
 
 # -- goals, validity, the path ---------------------------------------------------------------------

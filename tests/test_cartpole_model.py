@@ -158,3 +158,11 @@ def test_compiled_rk4_is_rk4_of_the_vectorised_rate():
     np.testing.assert_array_equal(equations.next_state(states[0], forces[0]), ours[0])
     with pytest.raises(ValueError, match=r"\(\.\.\., 4\)"):
         equations.next_state(states[:, :3], forces)
+    # a held force: the first period is next_state's, the second next_state of that
+    held = equations.held_states(states, forces, 2)
+    np.testing.assert_array_equal(held[0], ours)
+    np.testing.assert_array_equal(held[1], equations.next_state(ours, forces))
+    with pytest.raises(ValueError, match=r"\(N, 4\)"):
+        equations.held_states(states[:, :3], forces, 2)
+    with pytest.raises(ValueError, match="steps"):
+        equations.held_states(states, forces, 0)

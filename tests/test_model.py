@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 
 import rompla
-from rompla.learning.model import ForwardModel, LWPRModel, ModelStructure, TrueModel
+from rompla.learning.model import (
+    ForwardModel,
+    LWPRModel,
+    ModelStructure,
+    TrueModel,
+    predict_held,
+)
 
 
 @pytest.fixture
@@ -29,6 +35,40 @@ def test_true_models_agree(cartpole, rng):
     assert np.abs(diff).max() < 1e-4
     _, std = eq.predict_next(states, actions, return_std=True)
     assert np.all(std == 0)
+
+
+def test_held_predictions_are_repeated_one_step_predictions(cartpole, cart_data, rng):
+    """The compiled held kernel, TrueModel's own loop and the generic loop over ``predict_next``
+    (here on a trained LWPR model) all equal ``steps`` one-period predictions."""
+    plant, task, states, actions, nxt = cart_data
+    learned = LWPRModel.for_task(plant, task).update(states, actions, nxt)
+    truth = TrueModel.cartpole(plant)
+    plain = TrueModel(
+        truth.transition, state_dim=4, action_dim=1, dt=plant.dt, periodic=plant.periodic
+    )
+    x0, u = states[:40], actions[:40]
+    for model in (truth, plain, learned):
+        held = predict_held(model, x0, u, 5)
+        assert held.shape == (5, 40, 4)
+        x = x0
+        for t in range(5):
+            x = model.predict_next(x, u)
+            np.testing.assert_allclose(task.difference(held[t], x), 0.0, atol=1e-12)
+    with pytest.raises(ValueError, match="steps"):
+        predict_held(truth, x0, u, 0)
+
+
+def test_held_predictions_keep_a_diverged_branch_invalid():
+    """A branch that a model drives to NaN stays NaN; the others are untouched."""
+
+    def blows_up(x, u):
+        return np.where(u > 0, np.nan, x + u)
+
+    model = TrueModel(blows_up, state_dim=1, action_dim=1, dt=0.1, periodic=np.zeros(1, bool))
+    model.predict_held = None  # the generic loop, which must keep its next calls finite
+    held = predict_held(model, np.zeros((2, 1)), np.array([[1.0], [-1.0]]), 3)
+    assert np.all(np.isnan(held[:, 0]))
+    np.testing.assert_allclose(held[:, 1, 0], [-1.0, -2.0, -3.0])
 
 
 def test_untrained_model_predicts_no_change_with_no_confidence(cartpole):

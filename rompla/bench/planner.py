@@ -13,9 +13,9 @@ cannot be made identical, and how it differs:
   ``w_theta |wrap(dtheta)| + ||w * d(theta_dot, x_dot, x)||``, where Blind-RRT uses the task's
   Euclidean ``||w * wrap(d)||``;
 - propagator: both run the compiled RK4 of :class:`~rompla.cartpole.CartPoleEquations`:
-  Blind-RRT on batches of candidates (``rk4_states``), OMPL, which calls Python once per control
-  period of a single state, on one state per call (``rk4_state``, about 1 us a call, ten times
-  faster than the same equations in plain-``math`` Python);
+  Blind-RRT on a batch of candidates for a whole hold per call (``rk4_held``), OMPL, which calls
+  Python once per control period of a single state, on one state per call (``rk4_state``, about
+  1 us a call, ten times faster than the same equations in plain-``math`` Python);
 - goal sampling: OMPL's goal is a sampleable region drawing uniformly in the goal box, as
   Blind-RRT's ``goal_region`` option does.
 """

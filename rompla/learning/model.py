@@ -26,6 +26,7 @@ __all__ = [
     "TrueModel",
     "check_model_inputs",
     "model_size",
+    "predict_held",
 ]
 
 
@@ -63,6 +64,42 @@ def model_size(model: ForwardModel) -> int:
     return int(getattr(model, "n_receptive_fields", 0))
 
 
+def predict_held(
+    model: ForwardModel, states: np.ndarray, actions: np.ndarray, steps: int
+) -> np.ndarray:
+    """The predicted states after each of ``steps`` control periods with each action held.
+
+    A model with a ``predict_held(states, actions, steps)`` method of its own (a true model with a
+    compiled kernel) is asked once; any other is stepped with ``predict_next``.  A branch a learned
+    model drives to NaN or inf stays non-finite from there on, which callers treat as invalid.
+
+    Args:
+        states: shape (N, nx).
+        actions: shape (N, nu), each held for all ``steps``.
+        steps: control periods, >= 1.
+
+    Returns:
+        Shape (steps, N, nx); entry ``t`` is the state after ``t + 1`` periods.
+    """
+    if int(steps) != steps or steps < 1:
+        raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+    own = getattr(model, "predict_held", None)
+    if own is not None:
+        return own(states, actions, int(steps))
+    x = np.asarray(states, dtype=float)
+    out = np.empty((int(steps), *x.shape))
+    for t in range(int(steps)):
+        x = np.asarray(model.predict_next(x, actions), dtype=float)
+        out[t] = x
+        finite = np.all(np.isfinite(x), axis=1)
+        if not np.all(finite):
+            # The NaN kept in ``out`` marks the branch; the placeholder only keeps the next
+            # batched call finite.
+            out[t:, ~finite] = np.nan
+            x = np.where(finite[:, None], x, states[0])
+    return out
+
+
 def check_model_inputs(
     model: ForwardModel, states: np.ndarray, actions: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -88,6 +125,9 @@ class TrueModel:
         state_dim, action_dim: sizes.
         dt: control period, s.
         periodic: angle dimensions, shape (nx,).
+        held: optionally, ``(states (N, nx), actions (N, nu), steps) -> states (steps, N, nx)``
+            with the actions held: the same predictions as ``steps`` calls of ``transition``, in
+            one (compiled) call.
     """
 
     def __init__(
@@ -98,8 +138,10 @@ class TrueModel:
         action_dim: int,
         dt: float,
         periodic: np.ndarray,
+        held: Callable[[np.ndarray, np.ndarray, int], np.ndarray] | None = None,
     ) -> None:
         self.transition = transition
+        self.held = held
         self.state_dim = int(state_dim)
         self.action_dim = int(action_dim)
         self.dt = float(dt)
@@ -119,6 +161,7 @@ class TrueModel:
             action_dim=1,
             dt=plant.dt,
             periodic=plant.periodic,
+            held=equations.held_states,
         )
 
     @classmethod
@@ -143,6 +186,17 @@ class TrueModel:
         states, actions = check_model_inputs(self, states, actions)
         nxt = wrap_angles(self.transition(states, actions), self.periodic)
         return (nxt, np.zeros_like(nxt)) if return_std else nxt
+
+    def predict_held(self, states: np.ndarray, actions: np.ndarray, steps: int) -> np.ndarray:
+        """States after each of ``steps`` periods with the actions held, shape (steps, N, nx)."""
+        states, actions = check_model_inputs(self, states, actions)
+        if self.held is None:
+            out = np.empty((steps, *states.shape))
+            for t in range(steps):
+                states = out[t] = self.transition(states, actions)
+        else:
+            out = np.asarray(self.held(states, actions, steps), dtype=float)
+        return wrap_angles(out, self.periodic)
 
     def update(self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray) -> TrueModel:
         return self

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rompla.learning.model import ForwardModel
+from rompla.learning.model import ForwardModel, predict_held
 from rompla.planning.nearest import NearestIndex
 from rompla.plant import plant_bounds
 from rompla.task import Task
@@ -39,10 +39,10 @@ class BlindRRTConfig:
         max_nodes: node budget, the start included.
         goal_bias: probability that the random state is the goal.
         max_time_s: wall-clock limit in seconds (None: none).
-        batch_size: expansions whose candidates go through the model together, one
-            ``predict_next`` call per control period for all of them.  Branches of one batch are
-            chosen against the tree as it was before the batch; batching only pays when the
-            model's per-call overhead dominates (the cart-pole equations in numpy).
+        batch_size: expansions whose candidates go through the model together, in one
+            :func:`~rompla.learning.model.predict_held` call.  Branches of one batch are chosen
+            against the tree as it was before the batch; batching pays when the model's
+            per-call overhead dominates (a compiled true model, LWPR's small batches).
         goal_region: a goal-biased random state is drawn uniformly in the goal box
             (``goal ± tolerance``) rather than being the goal itself, so that goal-biased
             selection does not keep returning the one node nearest the goal's centre.
@@ -284,7 +284,7 @@ class BlindRRT:
             iterations += n_expand
             if callback is not None and iterations >= next_report:
                 next_report = (iterations // cfg.callback_every + 1) * cfg.callback_every
-                progress = PlannerProgress(search.n, search.best, time.perf_counter() - t0)
+                progress = PlannerProgress(search.n, search.best(), time.perf_counter() - t0)
                 callback(iterations, progress)
         return search.result(iterations, time.perf_counter() - t0)
 
@@ -312,7 +312,7 @@ class _Search:
         self.edge_states = np.empty((capacity, self.max_hold, nx))
         self.index = NearestIndex(task.weights, task.periodic)
         self.n = 0
-        self.best = np.inf  # task distance to the goal of the node nearest it
+        self._best, self._scored = np.inf, 0  # see ``best``
         self.goal_node: int | None = None
         self._append(
             start[None], np.array([-1]), np.full((1, nu), np.nan), np.zeros(1, np.intp), None
@@ -342,7 +342,15 @@ class _Search:
             self.edge_states[sl, : edges.shape[1]][kept] = edges[kept]
         self.n += m
         self.index.add(states)
-        self.best = min(self.best, float(np.min(self.planner.task.distance(states))))
+
+    def best(self) -> float:
+        """Task distance to the goal of the node nearest it (scored only when asked: the
+        callback's figure, not the search's)."""
+        if self._scored < self.n:
+            fresh = self.planner.task.distance(self.states[self._scored : self.n])
+            self._best = min(self._best, float(np.min(fresh)))
+            self._scored = self.n
+        return self._best
 
     def _grow(self, needed: int) -> None:
         capacity = min(max(needed, 2 * self.states.shape[0]), self.planner.config.max_nodes)
@@ -370,16 +378,7 @@ class _Search:
         holds = cfg.holds
         hold = holds[0] if len(holds) == 1 else int(holds[rng.integers(len(holds))])
         actions = rng.uniform(planner.action_low, planner.action_high, (n_expand * c, nu))
-        x = np.repeat(self.states[nodes], c, axis=0)
-        traj = np.empty((hold, n_expand * c, model.state_dim))
-        for t in range(hold):
-            x = np.asarray(model.predict_next(x, actions), dtype=float)
-            traj[t] = x
-            finite = np.all(np.isfinite(x), axis=1)
-            if not np.all(finite):
-                # A learned model may diverge: the NaN kept in traj makes the branch invalid, the
-                # placeholder only keeps the next batched call finite.
-                x = np.where(finite[:, None], x, self.states[0])
+        traj = predict_held(model, np.repeat(self.states[nodes], c, axis=0), actions, hold)
         # A branch counts up to its first invalid state; the goal may be met before that.
         valid_prefix = np.logical_and.accumulate(planner._valid(traj), axis=0)
         in_goal = task.is_goal(traj)
