@@ -36,6 +36,9 @@ __all__ = [
 ]
 
 
+PLAN_SELECTIONS = ("shortest", "confident")
+
+
 @dataclass(frozen=True)
 class KiPLAConfig:
     """Options of the KiPLA loop.
@@ -49,10 +52,14 @@ class KiPLAConfig:
         plan_goal_scale: the planner aims at the goal region shrunk by this factor (1 = the
             task's own); a margin lets a plan whose model is a little off still land the
             execution inside the task's region.
-        plans_per_iteration: independent Blind-RRT trees grown per iteration; the plan executed
-            is the shortest that reaches the goal (else the one ending nearest it).  Blind-RRT
-            stops at its first goal branch, so one tree gives whatever swing-up it happened on;
-            the best of several is faster to execute, for the price of their planning time.
+        plans_per_iteration: independent Blind-RRT trees grown per iteration; of the plans that
+            reach the goal the one ``plan_selection`` prefers is executed (if none does, the one
+            ending nearest the goal).  Blind-RRT stops at its first goal branch, so one tree
+            gives whatever swing-up it happened on.
+        plan_selection: ``"shortest"``, the plan of fewest steps; or ``"confident"``, the plan
+            along which the model's confidence widths, in the task metric, sum to the least:
+            short, and through where the model has data, so the likeliest to execute as
+            planned.
         planner: Blind-RRT options.
     """
 
@@ -61,6 +68,7 @@ class KiPLAConfig:
     replay_passes: int = 0
     plan_goal_scale: float = 1.0
     plans_per_iteration: int = 1
+    plan_selection: str = "shortest"
     planner: BlindRRTConfig = field(default_factory=BlindRRTConfig)
 
     def __post_init__(self) -> None:
@@ -72,6 +80,10 @@ class KiPLAConfig:
             raise ValueError(f"replay_passes must be >= 0, got {self.replay_passes}")
         if self.plans_per_iteration < 1:
             raise ValueError(f"plans_per_iteration must be >= 1, got {self.plans_per_iteration}")
+        if self.plan_selection not in PLAN_SELECTIONS:
+            raise ValueError(
+                f"plan_selection must be one of {PLAN_SELECTIONS}, got {self.plan_selection!r}"
+            )
         if not 0 < self.plan_goal_scale <= 1:
             raise ValueError(f"plan_goal_scale must be in (0, 1], got {self.plan_goal_scale}")
 
@@ -275,9 +287,18 @@ class KiPLA:
             self.model, self.plan_task, self.plant, config=self.config.planner, rng=self.rng
         )
         plans = [planner.plan(self.task.start) for _ in range(self.config.plans_per_iteration)]
-        return min(
-            plans, key=lambda p: (0, p.duration_s) if p.reached_goal else (1, p.final_distance)
-        )
+        return min(plans, key=self._plan_rank)
+
+    def _plan_rank(self, plan: PlanResult) -> tuple[int, float, float]:
+        """Sort key of plans: those reaching the goal first, in ``config.plan_selection``'s
+        order; the others by how near the goal they end."""
+        if not plan.reached_goal:
+            return (1, plan.final_distance, 0.0)
+        if self.config.plan_selection == "shortest" or plan.actions.shape[0] == 0:
+            return (0, plan.duration_s, 0.0)
+        _, std = self.model.predict_next(plan.states[:-1], plan.actions, return_std=True)
+        doubt = float(np.sum(np.linalg.norm(std * self.task.weights, axis=1)))
+        return (0, doubt, plan.duration_s)
 
     def _random_actions(self) -> np.ndarray:
         hold = max(self.config.planner.holds)

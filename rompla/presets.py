@@ -40,6 +40,11 @@ _CARTPOLE = Preset(
         max_iterations=150,
         match_tolerance=0.15,
         replay_passes=2,
+        # Of five plans the one through where the model is surest is executed.  Median real
+        # interaction over seeds 0-9 / 10-19: one plan 56.4 / 51.8 s, the shortest of five
+        # 34.7 / 36.4 s, the most confident of five 27.7 / 28.5 s (of three: 34.7 s on 0-9).
+        plans_per_iteration=5,
+        plan_selection="confident",
         # Goal-biased selection aims at a random point of the goal box, not its centre, and
         # 16 expansions share each model call (see `rompla bench planner`).
         planner=BlindRRTConfig(
@@ -69,7 +74,14 @@ _CARTPOLE = Preset(
 # (x, theta, x_dot, theta_dot), actions in [-1, 1] x 10 N), and what its benchmark rewards.
 _DMC_CARTPOLE = replace(
     _CARTPOLE,
-    kipla=replace(_CARTPOLE.kipla, planner=replace(_CARTPOLE.kipla.planner, hold_steps=10)),
+    # One plan per iteration: the suite scores below were measured so (with the shortest of
+    # two, the early models could not track their faster swing-ups: 799 and 790 on seeds 0-1).
+    kipla=replace(
+        _CARTPOLE.kipla,
+        plans_per_iteration=1,
+        plan_selection="shortest",
+        planner=replace(_CARTPOLE.kipla.planner, hold_steps=10),
+    ),
     structure=ModelStructure(inputs=(1, 3), kinematic=((0, 2), (1, 3))),
     # Episodes of 5 s (a swing-up and 3 s of balancing) and three stable successes: the suite's
     # benchmark counts environment steps.  The GA runs three generations a step: with one, the

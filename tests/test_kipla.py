@@ -84,6 +84,40 @@ def test_several_plans_per_iteration_execute_the_shortest():
     assert kipla.history[-1].executed_steps == round(durations[0] / plant.dt)
 
 
+class _Doubting(TrueModel):
+    """The true mountain car, claiming doubt that grows with the distance from the valley's
+    floor (x = -0.5)."""
+
+    def predict_next(self, states, actions, *, return_std=False):
+        nxt = super().predict_next(states, actions)
+        if not return_std:
+            return nxt
+        return nxt, np.abs(states[:, :1] + 0.5) * np.array([[1.0, 1.0]])
+
+
+def test_several_plans_per_iteration_can_execute_the_most_confident():
+    plant, task = rompla.make("mountain-car")
+    model = _Doubting(
+        TrueModel.of_plant(plant).transition,
+        state_dim=2,
+        action_dim=1,
+        dt=plant.dt,
+        periodic=plant.periodic,
+    )
+    config = _config(plans_per_iteration=4, plan_selection="confident")
+    kipla = KiPLA(plant, task, model, config=config, rng=6)
+    kipla.iteration()
+    planner = rompla.BlindRRT.for_plant(model, task, plant, config=config.planner, rng=6)
+    plans = [planner.plan(task.start) for _ in range(4)]
+    assert all(p.reached_goal for p in plans)
+    # The oracle: the summed distance from the floor along each plan (weighted, as the task's
+    # metric weighs the doubt's two equal components).
+    weight = np.linalg.norm(task.weights)
+    doubt = [weight * np.abs(p.states[:-1, 0] + 0.5).sum() for p in plans]
+    assert np.argmin(doubt) != np.argmin([p.duration_s for p in plans])  # the rules disagree
+    np.testing.assert_array_equal(kipla.last_plan.actions, plans[int(np.argmin(doubt))].actions)
+
+
 def test_same_seed_same_run():
     a, b = _new(seed=3, max_iterations=4), _new(seed=3, max_iterations=4)
     assert _untimed(a.run()) == _untimed(b.run())
@@ -190,5 +224,7 @@ def test_bad_config():
         KiPLAConfig(match_tolerance=0.0)
     with pytest.raises(ValueError, match="plans_per_iteration"):
         KiPLAConfig(plans_per_iteration=0)
+    with pytest.raises(ValueError, match="plan_selection"):
+        KiPLAConfig(plan_selection="luckiest")
     with pytest.raises(ValueError):
         BlindRRTConfig(n_candidates=0)
