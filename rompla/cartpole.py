@@ -147,12 +147,13 @@ class CartPoleEquations:
             force = force[..., 0]
         if force.shape != x.shape[:-1]:
             force = np.broadcast_to(force, x.shape[:-1])
-        out = rk4_states(
+        out = rk4_held(
             x.reshape(-1, 4),
             force.reshape(-1),
             self.constants,
             self.dt / self.substeps,
             self.substeps,
+            1,
         )
         return out.reshape(x.shape)
 
@@ -249,21 +250,9 @@ def rk4_state(theta, theta_dot, x_dot, x, force, c, h, substeps):
 
 
 @njit(cache=True)
-def rk4_states(states, forces, c, h, substeps):
-    """``rk4_state`` over states (N, 4) and forces (N,); returns (N, 4)."""
-    k = _derived(c)
-    out = np.empty_like(states)
-    for i in range(states.shape[0]):
-        s = states[i]
-        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = _rk4(
-            s[0], s[1], s[2], s[3], forces[i], k, h, substeps
-        )
-    return out
-
-
-@njit(cache=True)
 def rk4_held(states, forces, c, h, substeps, steps):
-    """``rk4_states`` applied ``steps`` times with the forces held; returns (steps, N, 4)."""
+    """``rk4_state`` over states (N, 4) and forces (N,), ``steps`` control periods with the
+    forces held; returns (steps, N, 4)."""
     k = _derived(c)
     out = np.empty((steps, states.shape[0], 4))
     for i in range(states.shape[0]):

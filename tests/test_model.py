@@ -59,16 +59,19 @@ def test_held_predictions_are_repeated_one_step_predictions(cartpole, cart_data,
 
 
 def test_held_predictions_keep_a_diverged_branch_invalid():
-    """A branch that a model drives to NaN stays NaN; the others are untouched."""
+    """A branch that a model drives to NaN stays NaN, even where the model, asked again from
+    the placeholder state, would predict a finite one; the others are untouched."""
 
     def blows_up(x, u):
-        return np.where(u > 0, np.nan, x + u)
+        nxt = x + u
+        return np.where(nxt > 1.5, np.nan, nxt)
 
     model = TrueModel(blows_up, state_dim=1, action_dim=1, dt=0.1, periodic=np.zeros(1, bool))
     model.predict_held = None  # the generic loop, which must keep its next calls finite
-    held = predict_held(model, np.zeros((2, 1)), np.array([[1.0], [-1.0]]), 3)
-    assert np.all(np.isnan(held[:, 0]))
-    np.testing.assert_allclose(held[:, 1, 0], [-1.0, -2.0, -3.0])
+    held = predict_held(model, np.zeros((2, 1)), np.array([[1.0], [-1.0]]), 4)
+    np.testing.assert_array_equal(held[0, 0], [1.0])
+    assert np.all(np.isnan(held[1:, 0]))
+    np.testing.assert_allclose(held[:, 1, 0], [-1.0, -2.0, -3.0, -4.0])
 
 
 def test_untrained_model_predicts_no_change_with_no_confidence(cartpole):

@@ -86,17 +86,18 @@ def predict_held(
     own = getattr(model, "predict_held", None)
     if own is not None:
         return own(states, actions, int(steps))
-    x = np.asarray(states, dtype=float)
-    out = np.empty((int(steps), *x.shape))
+    start = np.asarray(states, dtype=float)
+    out = np.empty((int(steps), *start.shape))
+    dead = np.zeros(start.shape[0], dtype=bool)
+    x = start
     for t in range(int(steps)):
         x = np.asarray(model.predict_next(x, actions), dtype=float)
+        dead |= ~np.all(np.isfinite(x), axis=1)
         out[t] = x
-        finite = np.all(np.isfinite(x), axis=1)
-        if not np.all(finite):
-            # The NaN kept in ``out`` marks the branch; the placeholder only keeps the next
-            # batched call finite.
-            out[t:, ~finite] = np.nan
-            x = np.where(finite[:, None], x, states[0])
+        if np.any(dead):
+            out[t, dead] = np.nan
+            # Only keeps the next batched call finite; the branch stays NaN.
+            x = np.where(dead[:, None], start[0], x)
     return out
 
 
