@@ -55,8 +55,6 @@ def _brute_nearest(points, queries, weights, periodic):
 class _Recording(TrueModel):
     """The integrator, remembering every batch it was asked to predict."""
 
-    predict_held = None  # planners then step it period by period, and each step is recorded
-
     def __init__(self, dt: float) -> None:
         super().__init__(
             lambda x, u: x + u * dt, state_dim=2, action_dim=2, dt=dt, periodic=np.zeros(2, bool)

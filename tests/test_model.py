@@ -67,7 +67,6 @@ def test_held_predictions_keep_a_diverged_branch_invalid():
         return np.where(nxt > 1.5, np.nan, nxt)
 
     model = TrueModel(blows_up, state_dim=1, action_dim=1, dt=0.1, periodic=np.zeros(1, bool))
-    model.predict_held = None  # the generic loop, which must keep its next calls finite
     held = predict_held(model, np.zeros((2, 1)), np.array([[1.0], [-1.0]]), 4)
     np.testing.assert_array_equal(held[0, 0], [1.0])
     assert np.all(np.isnan(held[1:, 0]))

@@ -86,11 +86,18 @@ def predict_held(
     own = getattr(model, "predict_held", None)
     if own is not None:
         return own(states, actions, int(steps))
+    return _step_held(model, states, actions, int(steps))
+
+
+def _step_held(
+    model: ForwardModel, states: np.ndarray, actions: np.ndarray, steps: int
+) -> np.ndarray:
+    """:func:`predict_held` by ``steps`` calls of ``model.predict_next``."""
     start = np.asarray(states, dtype=float)
-    out = np.empty((int(steps), *start.shape))
+    out = np.empty((steps, *start.shape))
     dead = np.zeros(start.shape[0], dtype=bool)
     x = start
-    for t in range(int(steps)):
+    for t in range(steps):
         x = np.asarray(model.predict_next(x, actions), dtype=float)
         dead |= ~np.all(np.isfinite(x), axis=1)
         out[t] = x
@@ -190,14 +197,12 @@ class TrueModel:
 
     def predict_held(self, states: np.ndarray, actions: np.ndarray, steps: int) -> np.ndarray:
         """States after each of ``steps`` periods with the actions held, shape (steps, N, nx)."""
-        states, actions = check_model_inputs(self, states, actions)
         if self.held is None:
-            out = np.empty((steps, *states.shape))
-            for t in range(steps):
-                states = out[t] = self.transition(states, actions)
-        else:
-            out = np.asarray(self.held(states, actions, steps), dtype=float)
-        return wrap_angles(out, self.periodic)
+            return _step_held(self, states, actions, steps)
+        states, actions = check_model_inputs(self, states, actions)
+        return wrap_angles(
+            np.asarray(self.held(states, actions, steps), dtype=float), self.periodic
+        )
 
     def update(self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray) -> TrueModel:
         return self

@@ -164,6 +164,7 @@ class _Nodes:
             new = np.empty((capacity, *old.shape[1:]), dtype=old.dtype)
             new[:used] = old[:used]
             setattr(self, name, new)
+        # The root is read before it is first written when the tree grows before its first point.
         self.axis[used:] = -1
         self.count[used:] = 0
 
