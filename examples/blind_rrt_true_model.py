@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 
 import rompla
-from rompla.kipla import execute_open_loop
+from rompla.phases.kipla import execute_open_loop
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -19,9 +19,10 @@ import time
 import numpy as np
 
 import rompla
-from rompla.control.galmpc import GALMPC, GALMPCConfig, run_episode
+from rompla.control.galmpc import GALMPC, GALMPCConfig
+from rompla.control.smoothing import smooth
 from rompla.learning.model import TrueModel
-from rompla.planning.smoothing import smooth
+from rompla.phases.episodes import run_episode
 
 
 def make_reference(*, seed: int = 0, after_goal: float = 0.3) -> tuple[np.ndarray, np.ndarray]:

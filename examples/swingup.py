@@ -14,7 +14,7 @@ import argparse
 from dataclasses import replace
 
 import rompla
-from rompla.presets import preset
+from rompla.phases.presets import preset
 from rompla.viz import NullLogger
 
 

@@ -7,28 +7,25 @@ The public API: plants (:class:`MujocoPlant`, :class:`MountainCarPlant`) behind 
 :class:`Controller` (:func:`load_controller` reads one back).
 """
 
-from rompla.cartpole import CartPoleEquations, CartPoleParams, cartpole_rate
-from rompla.closed_loop import (
-    ClosedLoopLearner,
-    Controller,
-    Phase2Config,
-    evaluate,
-    load_controller,
-)
-from rompla.control.galmpc import GALMPC, GALMPCConfig, run_episode
+from rompla.control.controller import Controller, load_controller
+from rompla.control.galmpc import GALMPC, GALMPCConfig
 from rompla.control.genetic import GeneticOptimizer
-from rompla.dmc import DmControlPlant, SuiteGoal, make_suite, suite_score
-from rompla.gymnasium_env import GymnasiumPlant
-from rompla.kipla import KiPLA, KiPLAConfig
+from rompla.control.smoothing import smooth
 from rompla.learning.lwpr import LWPR
 from rompla.learning.model import ForwardModel, LWPRModel, ModelStructure, TrueModel
-from rompla.mountain_car import MountainCarParams, MountainCarPlant
-from rompla.pipeline import learn, learn_phase1, load_model, new_model
+from rompla.phases.closed_loop import ClosedLoopLearner, Phase2Config
+from rompla.phases.episodes import evaluate, run_episode
+from rompla.phases.kipla import KiPLA, KiPLAConfig
+from rompla.phases.pipeline import learn, learn_phase1, load_model, new_model
 from rompla.planning.blind_rrt import BlindRRT, BlindRRTConfig
-from rompla.planning.smoothing import smooth
-from rompla.plant import MujocoPlant, Plant, ProcessNoise, StateVariable
-from rompla.registry import TASKS, cartpole_plant, make, model_path
-from rompla.task import Task
+from rompla.plants.base import Plant, ProcessNoise
+from rompla.plants.cartpole import CartPoleEquations, CartPoleParams, cartpole_plant, cartpole_rate
+from rompla.plants.dmc import DmControlPlant, SuiteGoal, make_suite, suite_score
+from rompla.plants.gymnasium_env import GymnasiumPlant
+from rompla.plants.mountain_car import MountainCarParams, MountainCarPlant
+from rompla.plants.mujoco_plant import MujocoPlant, StateVariable, model_path
+from rompla.tasks.registry import TASKS, make
+from rompla.tasks.task import Task
 
 __version__ = "0.1.0"
 

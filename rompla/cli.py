@@ -35,8 +35,8 @@ def _logger(args: argparse.Namespace, app_id: str):
 
 
 def _cmd_tasks(args: argparse.Namespace) -> int:
-    from rompla.dmc import PREFIX, SUITE_GOALS
-    from rompla.registry import TASKS, make
+    from rompla.plants.dmc import PREFIX, SUITE_GOALS
+    from rompla.tasks.registry import TASKS, make
 
     suite = [f"{PREFIX}{domain}-{task}" for domain, task in sorted(SUITE_GOALS)]
     for name in [*sorted(TASKS), *suite]:
@@ -54,9 +54,9 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     """Drive the plant with seeded random pushes held for ``--hold`` seconds and report it."""
-    from rompla.pipeline import log_execution
-    from rompla.plant import ProcessNoise
-    from rompla.registry import make
+    from rompla.phases.pipeline import log_execution
+    from rompla.plants.base import ProcessNoise
+    from rompla.tasks.registry import make
 
     plant, task = make(args.task, noise=ProcessNoise(force_std=args.noise), rng=args.seed)
     rng = np.random.default_rng(args.seed)
@@ -105,9 +105,9 @@ def _cmd_learn(args: argparse.Namespace) -> int:
     """Learn a task from scratch (or from a saved model) and write the results to DIR."""
     from dataclasses import replace
 
-    from rompla.pipeline import learn, learn_phase1, load_model, new_model
-    from rompla.presets import preset
-    from rompla.registry import make
+    from rompla.phases.pipeline import learn, learn_phase1, load_model, new_model
+    from rompla.phases.presets import preset
+    from rompla.tasks.registry import make
 
     plant, task = make(args.task)
     config = preset(task.name).kipla
@@ -148,8 +148,8 @@ def _score_suite(result, plant, args: argparse.Namespace) -> None:
     """The suite's own score of a dm_control controller, to ``DIR/suite_score.json``."""
     from pathlib import Path
 
-    from rompla.dmc import suite_score
-    from rompla.pipeline import write_json
+    from rompla.persistence import write_json
+    from rompla.plants.dmc import suite_score
 
     score = suite_score(result.controller, plant, episodes=args.score_episodes, seed=args.seed)
     score["env_steps"] = round(result.summary["real_interaction_s"] / plant.dt)
@@ -162,9 +162,10 @@ def _score_suite(result, plant, args: argparse.Namespace) -> None:
 
 def _cmd_eval(args: argparse.Namespace) -> int:
     """Evaluate a learned controller under force noise."""
-    from rompla.closed_loop import evaluate, load_controller
-    from rompla.plant import ProcessNoise
-    from rompla.registry import make
+    from rompla.control.controller import load_controller
+    from rompla.phases.episodes import evaluate
+    from rompla.plants.base import ProcessNoise
+    from rompla.tasks.registry import make
 
     controller = load_controller(args.run_dir)
     name = controller.task.name

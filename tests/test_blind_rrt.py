@@ -8,7 +8,7 @@ import pytest
 import rompla
 from rompla.learning.model import TrueModel
 from rompla.planning import BlindRRT, BlindRRTConfig, NearestIndex
-from rompla.task import Task
+from rompla.tasks.task import Task
 
 
 def _integrator(dt: float = 0.1) -> TrueModel:

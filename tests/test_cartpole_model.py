@@ -134,7 +134,7 @@ def test_timestep_and_integrator_are_the_models(cartpole):
 
 def test_compiled_rk4_is_rk4_of_the_vectorised_rate():
     """The planners' compiled kernel computes what classical RK4 over ``cartpole_rate`` does."""
-    from rompla.cartpole import rk4_state
+    from rompla.plants.cartpole import rk4_state
 
     equations = CartPoleEquations(PAPER, dt=0.02, substeps=4)
     rng = np.random.default_rng(7)

@@ -8,19 +8,15 @@ import numpy as np
 import pytest
 
 import rompla
-from rompla.closed_loop import (
-    ClosedLoopLearner,
-    Controller,
-    Phase2Config,
-    evaluate,
-    load_controller,
-    make_reference,
-)
+from rompla.control.controller import Controller, load_controller
 from rompla.control.galmpc import GALMPCConfig
+from rompla.control.smoothing import make_reference
 from rompla.learning.model import LWPRModel, TrueModel
-from rompla.pipeline import learn, load_model
-from rompla.plant import ProcessNoise
-from rompla.presets import preset
+from rompla.phases.closed_loop import ClosedLoopLearner, Phase2Config
+from rompla.phases.episodes import evaluate
+from rompla.phases.pipeline import learn, load_model
+from rompla.phases.presets import preset
+from rompla.plants.base import ProcessNoise
 
 TIMING = ("wall_s", "act_ms")
 
@@ -188,7 +184,7 @@ def test_solved_needs_stable_successes():
         act_ms=0.0,
         model_rfs=1,
     )
-    from rompla.closed_loop import EpisodeSummary
+    from rompla.phases.closed_loop import EpisodeSummary
 
     learner.history = [
         EpisodeSummary(1, True, tracking_mse=0.1, **base),

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from rompla import make
-from rompla.dmc import DmControlPlant, load_environment, make_suite, suite_score
-from rompla.pipeline import learn_phase1
-from rompla.presets import preset
+from rompla.phases.pipeline import learn_phase1
+from rompla.phases.presets import preset
+from rompla.plants.dmc import DmControlPlant, load_environment, make_suite, suite_score
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,9 @@ import pytest
 
 import rompla
 from rompla import ProcessNoise, Task
-from rompla.control.galmpc import GALMPC, GALMPCConfig, run_episode
+from rompla.control.galmpc import GALMPC, GALMPCConfig
 from rompla.learning.model import TrueModel
+from rompla.phases.episodes import run_episode
 
 
 class PointModel:

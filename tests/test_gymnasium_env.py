@@ -6,8 +6,8 @@ import pytest
 gymnasium = pytest.importorskip("gymnasium")
 
 from rompla import KiPLAConfig, Plant, ProcessNoise, Task, learn_phase1  # noqa: E402
-from rompla.gymnasium_env import GymnasiumPlant  # noqa: E402
-from rompla.mountain_car import MountainCarPlant  # noqa: E402
+from rompla.plants.gymnasium_env import GymnasiumPlant  # noqa: E402
+from rompla.plants.mountain_car import MountainCarPlant  # noqa: E402
 
 PENDULUM = {"g": 10.0, "m": 1.0, "l": 1.0, "dt": 0.05, "max_speed": 8.0}  # gymnasium's docs
 # Pendulum keeps its state in float64, but the plant hands it float32 actions (the Box's dtype)

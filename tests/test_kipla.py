@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 import rompla
-from rompla.kipla import KiPLA, KiPLAConfig, execute_open_loop
 from rompla.learning.model import LWPRModel, TrueModel
-from rompla.mountain_car import MountainCarParams, MountainCarPlant
-from rompla.pipeline import learn_phase1
+from rompla.phases.kipla import KiPLA, KiPLAConfig, execute_open_loop
+from rompla.phases.pipeline import learn_phase1
+from rompla.phases.presets import preset
 from rompla.planning.blind_rrt import BlindRRTConfig
-from rompla.presets import preset
+from rompla.plants.mountain_car import MountainCarParams, MountainCarPlant
 
 TIMING = ("planning_s", "learning_s")
 

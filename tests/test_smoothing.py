@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rompla.planning.smoothing import default_order, polynomial_basis, smooth
+from rompla.control.smoothing import default_order, polynomial_basis, smooth
 
 
 def _roughness(states: np.ndarray) -> np.ndarray:

@@ -15,11 +15,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from rompla.closed_loop import ClosedLoopLearner, Controller, evaluate, make_reference
-from rompla.pipeline import learn
-from rompla.plant import ProcessNoise
-from rompla.presets import preset
-from rompla.registry import make
+from rompla.control.controller import Controller
+from rompla.control.smoothing import make_reference
+from rompla.phases.closed_loop import ClosedLoopLearner
+from rompla.phases.episodes import evaluate
+from rompla.phases.pipeline import learn
+from rompla.phases.presets import preset
+from rompla.plants.base import ProcessNoise
+from rompla.tasks.registry import make
 
 __all__ = ["format_table", "run"]
 

@@ -7,10 +7,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from rompla.kipla import KiPLA
-from rompla.pipeline import new_model
-from rompla.presets import preset
-from rompla.registry import make
+from rompla.phases.kipla import KiPLA
+from rompla.phases.pipeline import new_model
+from rompla.phases.presets import preset
+from rompla.tasks.registry import make
 
 __all__ = ["format_table", "run", "run_seed"]
 

@@ -12,7 +12,7 @@ cannot be made identical, and how it differs:
   ``SO2`` space and the other three (weight-scaled) coordinates in one ``R^3`` space its metric is
   ``w_theta |wrap(dtheta)| + ||w * d(theta_dot, x_dot, x)||``, where Blind-RRT uses the task's
   Euclidean ``||w * wrap(d)||``;
-- propagator: both run the compiled RK4 of :class:`~rompla.cartpole.CartPoleEquations`:
+- propagator: both run the compiled RK4 of :class:`~rompla.plants.cartpole.CartPoleEquations`:
   Blind-RRT on a batch of candidates for a whole hold per call (``rk4_held``), OMPL, which calls
   Python once per control period of a single state, on one state per call (``rk4_state``, about
   1 us a call, ten times faster than the same equations in plain-``math`` Python);
@@ -29,11 +29,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from rompla.cartpole import CartPoleEquations, CartPoleParams, rk4_state
 from rompla.learning.model import TrueModel
 from rompla.planning import BlindRRT, BlindRRTConfig
-from rompla.registry import make
-from rompla.task import Task
+from rompla.plants.cartpole import CartPoleEquations, CartPoleParams, rk4_state
+from rompla.tasks.registry import make
+from rompla.tasks.task import Task
 from rompla.utils import wrap_angles
 
 __all__ = ["BENCH_CONFIG", "expansion_rates", "format_table", "run"]

@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from rompla.registry import make
+from rompla.tasks.registry import make
 
 __all__ = ["format_table", "run"]
 

@@ -1,14 +1,19 @@
-"""Closed-loop control: the genetic optimizer and GAL-MPC (paper section V-B-2)."""
+"""Closed-loop control (paper section V-B): the reference smoothing, the genetic optimizer, GAL-MPC
+and the controller RoMPLA learns."""
 
-from rompla.control.galmpc import GALMPC, MODES, EpisodeRecord, GALMPCConfig, run_episode
+from rompla.control.controller import Controller, load_controller
+from rompla.control.galmpc import GALMPC, MODES, GALMPCConfig
 from rompla.control.genetic import GeneticOptimizer, OptimizeResult
+from rompla.control.smoothing import make_reference, smooth
 
 __all__ = [
     "GALMPC",
     "MODES",
-    "EpisodeRecord",
+    "Controller",
     "GALMPCConfig",
     "GeneticOptimizer",
     "OptimizeResult",
-    "run_episode",
+    "load_controller",
+    "make_reference",
+    "smooth",
 ]

@@ -41,18 +41,17 @@ horizon_generations`` (horizon) batched model calls plus ~1.5 ms of GA and cost 
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from rompla.control.genetic import GeneticOptimizer
 from rompla.learning.model import ForwardModel
-from rompla.plant import plant_bounds
-from rompla.task import Task
+from rompla.plants.base import plant_bounds
+from rompla.tasks.task import Task
 from rompla.utils import as_rng, check_finite
 
-__all__ = ["GALMPC", "MODES", "EpisodeRecord", "GALMPCConfig", "run_episode"]
+__all__ = ["GALMPC", "MODES", "GALMPCConfig"]
 
 MODES = ("one_step", "horizon", "hybrid")
 
@@ -496,122 +495,3 @@ class GALMPC:
         if finite:
             check_finite(v, what)
         return v
-
-
-# -- episodes ------------------------------------------------------------------------------------
-@dataclass
-class EpisodeRecord:
-    """One closed-loop episode.
-
-    Attributes:
-        times: (T+1,), s.
-        states: (T+1, nx); ``states[t]`` is the state ``actions[t]`` was chosen for.
-        actions: (T, nu).
-        reference_indices: (T,) the selected reference index at each step (-1 without one).
-        reference_states: (T, nx) the selected reference states (NaN without one).
-        tracking_mse: mean over steps of the squared task-weighted, angle-wrapped distance
-            between the state and its selected reference (the paper's Fig. 15).
-        reached_goal: the state entered the goal region.
-        balanced: from its first entry into the goal region to the end, the state stayed in the
-            hold region.
-        valid: the episode never left the valid region (the rail).
-        success: ``reached_goal and balanced and valid`` over the full duration.
-        goal_time: time of the first entry into the goal region (NaN if never), s.
-    """
-
-    times: np.ndarray
-    states: np.ndarray
-    actions: np.ndarray
-    reference_indices: np.ndarray
-    reference_states: np.ndarray
-    tracking_mse: float
-    reached_goal: bool
-    balanced: bool
-    valid: bool
-    success: bool
-    goal_time: float = field(default=np.nan)
-
-
-def _hold_function(
-    task: Task, hold_box: np.ndarray | Callable[[np.ndarray], np.ndarray] | None
-) -> Callable[[np.ndarray], np.ndarray]:
-    if callable(hold_box):
-        return hold_box
-    if hold_box is None:
-        half = np.full(task.state_dim, np.inf)
-        half[0] = 1.5 * task.tolerance[0]
-    else:
-        half = np.broadcast_to(np.asarray(hold_box, float), (task.state_dim,))
-
-    def hold(states: np.ndarray) -> np.ndarray:
-        return np.all(np.abs(task.difference(states, task.goal)) < half, axis=-1)
-
-    return hold
-
-
-def run_episode(
-    controller: object,
-    plant: object,
-    task: Task,
-    *,
-    seconds: float = 10.0,
-    start: np.ndarray | None = None,
-    hold_box: np.ndarray | Callable[[np.ndarray], np.ndarray] | None = None,
-) -> EpisodeRecord:
-    """Run ``controller`` (``reset()``, ``act(state)``) on ``plant`` from ``start``.
-
-    Args:
-        controller: e.g. a :class:`GALMPC`; ``reference_index_``/``reference_state_`` are
-            recorded when present.
-        plant: the plant (its noise applies).
-        task: goal region and metric.
-        seconds: episode length; stops early when the state leaves the valid region.
-        start: start state (default ``task.start``).
-        hold_box: what "balanced" means after reaching the goal: half-widths (nx,) around the
-            goal (``inf`` for free dimensions), or a function ``states (N, nx) -> bool (N,)``.
-            Default: within 1.5x the goal tolerance on the first (angle) dimension, i.e.
-            ``|theta| < 0.3 rad`` for the cart-pole.
-
-    Returns:
-        The :class:`EpisodeRecord`.
-    """
-    if not seconds > 0:
-        raise ValueError(f"seconds must be > 0, got {seconds!r}")
-    hold = _hold_function(task, hold_box)
-    steps = round(seconds / plant.dt)
-    state = plant.reset(task.start if start is None else start)
-    if hasattr(controller, "reset"):
-        controller.reset()
-    states, actions, ref_idx, ref_states = [state], [], [], []
-    valid = True
-    for _ in range(steps):
-        action = controller.act(state)
-        ref_idx.append(getattr(controller, "reference_index_", -1))
-        ref_states.append(getattr(controller, "reference_state_", np.full(task.state_dim, np.nan)))
-        state, valid = plant.step(action)
-        states.append(state)
-        actions.append(np.asarray(action, float))
-        if not valid:
-            break
-    states_a = np.asarray(states)
-    ref_a = np.asarray(ref_states, float)
-    err = task.difference(states_a[:-1], ref_a) * task.weights
-    mse = float(np.nanmean(np.sum(err**2, axis=-1))) if np.isfinite(ref_a).all() else np.nan
-    in_goal = np.asarray(task.is_goal(states_a))
-    reached = bool(in_goal.any())
-    first = int(np.argmax(in_goal)) if reached else None
-    balanced = bool(reached and np.all(hold(states_a[first:])))
-    complete = valid and len(actions) == steps
-    return EpisodeRecord(
-        times=plant.dt * np.arange(len(states_a)),
-        states=states_a,
-        actions=np.asarray(actions).reshape(len(actions), -1),
-        reference_indices=np.asarray(ref_idx, int),
-        reference_states=ref_a.reshape(len(ref_states), task.state_dim),
-        tracking_mse=mse,
-        reached_goal=reached,
-        balanced=balanced,
-        valid=bool(valid),
-        success=bool(reached and balanced and complete),
-        goal_time=float(first * plant.dt) if reached else np.nan,
-    )

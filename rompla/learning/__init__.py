@@ -1,1 +1,2 @@
-"""Model learning: LWPR and the forward model built on it."""
+"""Model learning (paper section IV): LWPR, the forward models built on it, and the real
+transitions both phases learn from."""

@@ -158,7 +158,7 @@ class TrueModel:
     @classmethod
     def cartpole(cls, plant: object) -> TrueModel:
         """Eqs. 5-6 (RK4) with the constants of a MuJoCo cart-pole plant."""
-        from rompla.cartpole import CartPoleEquations, CartPoleParams
+        from rompla.plants.cartpole import CartPoleEquations, CartPoleParams
 
         equations = CartPoleEquations(
             CartPoleParams.from_model(plant.model), dt=plant.dt, substeps=plant.frame_skip

@@ -1,4 +1,5 @@
-"""Kinodynamic planning over forward models."""
+"""Kinodynamic planning over forward models (paper section III): Blind-RRT and its nearest-neighbour
+index."""
 
 from rompla.planning.blind_rrt import BlindRRT, BlindRRTConfig, PlannerProgress, PlanResult, Tree
 from rompla.planning.nearest import NearestIndex

@@ -19,8 +19,8 @@ import numpy as np
 
 from rompla.learning.model import ForwardModel, predict_held
 from rompla.planning.nearest import NearestIndex
-from rompla.plant import plant_bounds
-from rompla.task import Task
+from rompla.plants.base import plant_bounds
+from rompla.tasks.task import Task
 from rompla.utils import as_rng, check_finite, wrap_angles
 
 __all__ = ["BlindRRT", "BlindRRTConfig", "PlanResult", "PlannerProgress", "Tree"]

@@ -1,6 +1,7 @@
 """Nearest-neighbour search under a weighted metric with wrapped angles.
 
-The metric is ``d(a, b) = || w * wrap(a - b) ||``, the one :meth:`rompla.task.Task.distance` uses.
+The metric is ``d(a, b) = || w * wrap(a - b) ||``, the one :meth:`rompla.tasks.task.Task.distance`
+uses.
 Points are stored in weight-scaled coordinates, where the metric is Euclidean and each angle lives
 on a circle of circumference ``2 pi w``.  They are kept in a compiled k-d tree that grows by
 insertion, so that nothing is ever rebuilt: a new point descends to a leaf, widening the bounding

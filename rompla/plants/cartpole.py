@@ -13,7 +13,17 @@ import mujoco
 import numpy as np
 from numba import njit
 
-__all__ = ["STATE_NAMES", "CartPoleEquations", "CartPoleParams", "cartpole_rate"]
+from rompla.plants.base import ProcessNoise
+from rompla.plants.mujoco_plant import MujocoPlant, StateVariable, model_path
+
+__all__ = [
+    "CARTPOLE_STATE",
+    "STATE_NAMES",
+    "CartPoleEquations",
+    "CartPoleParams",
+    "cartpole_plant",
+    "cartpole_rate",
+]
 
 STATE_NAMES = ("theta", "theta_dot", "x_dot", "x")
 
@@ -261,3 +271,18 @@ def rk4_held(states, forces, c, h, substeps, steps):
             th, thd, xd, x = _rk4(th, thd, xd, x, forces[i], k, h, substeps)
             out[t, i, 0], out[t, i, 1], out[t, i, 2], out[t, i, 3] = th, thd, xd, x
     return out
+
+
+CARTPOLE_STATE = (
+    StateVariable("theta", "hinge", "pos"),
+    StateVariable("theta_dot", "hinge", "vel"),
+    StateVariable("x_dot", "slider", "vel"),
+    StateVariable("x", "slider", "pos"),
+)
+
+
+def cartpole_plant(
+    *, noise: ProcessNoise | None = None, rng: np.random.Generator | int | None = None
+) -> MujocoPlant:
+    """The MJCF cart-pole with the paper's state order ``(theta, theta_dot, x_dot, x)``."""
+    return MujocoPlant(model_path("cartpole.xml"), state=CARTPOLE_STATE, noise=noise, rng=rng)

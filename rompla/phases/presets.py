@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from rompla.closed_loop import Phase2Config
 from rompla.control.galmpc import GALMPCConfig
-from rompla.kipla import KiPLAConfig
 from rompla.learning.model import ModelStructure
+from rompla.phases.closed_loop import Phase2Config
+from rompla.phases.kipla import KiPLAConfig
 from rompla.planning.blind_rrt import BlindRRTConfig
 
 __all__ = ["PRESETS", "Preset", "preset"]

@@ -1,6 +1,6 @@
 """Phase 2 of RoMPLA: a closed-loop controller learned around the phase-1 solution.
 
-The phase-1 state trajectory is smoothed (:func:`~rompla.planning.smoothing.smooth`) into a
+The phase-1 state trajectory is smoothed (:func:`~rompla.control.smoothing.smooth`) into a
 reference that GAL-MPC tracks with the learned forward model; every episode's transitions update the
 model online, so the model learns where the controller goes — near the reference and, after it,
 while balancing at the goal.  Episodes repeat until the controller succeeds (reaches the goal and
@@ -9,7 +9,6 @@ holds it) and its tracking error is low and stable over several episodes.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from collections.abc import Callable
@@ -18,189 +17,21 @@ from pathlib import Path
 
 import numpy as np
 
-from rompla.checkpoint import load_checkpoint, save_checkpoint
-from rompla.control.galmpc import GALMPC, EpisodeRecord, GALMPCConfig, run_episode
-from rompla.kipla import TransitionBuffer, learn_from_run
-from rompla.learning.model import ForwardModel, LWPRModel, model_size
-from rompla.planning.smoothing import smooth
-from rompla.plant import Plant, ProcessNoise, plant_bounds
-from rompla.task import Task
+from rompla.control.controller import Controller
+from rompla.control.galmpc import GALMPCConfig
+from rompla.learning.data import TransitionBuffer, learn_from_run
+from rompla.learning.model import ForwardModel, model_size
+from rompla.persistence import load_checkpoint, save_checkpoint
+from rompla.phases.episodes import EpisodeRecord, run_episode
+from rompla.plants.base import Plant, ProcessNoise
+from rompla.tasks.task import Task
 from rompla.utils import as_rng
 
 __all__ = [
     "ClosedLoopLearner",
-    "Controller",
     "EpisodeSummary",
     "Phase2Config",
-    "evaluate",
-    "load_controller",
-    "make_reference",
 ]
-
-CONTROLLER_VERSION = 1
-
-
-def make_reference(
-    times: np.ndarray, states: np.ndarray, task: Task, *, order: int | None = None
-) -> np.ndarray:
-    """The smoothed reference (K+1, nx) of a phase-1 trajectory (section V-B-1)."""
-    return smooth(times, states, order=order, periodic=task.periodic)
-
-
-class Controller:
-    """The output of RoMPLA: GAL-MPC with its learned model and reference.
-
-    Args:
-        model: the forward model.
-        task: metric and goal.
-        reference_times: (K+1,), s.
-        reference_states: (K+1, nx).
-        action_low, action_high: action bounds (nu,).
-        valid_low, valid_high: the valid region (nx,).
-        config: GAL-MPC options.
-        seed: seeds the GA; a reloaded controller continues from the saved generator state.
-    """
-
-    def __init__(
-        self,
-        model: ForwardModel,
-        task: Task,
-        reference_times: np.ndarray,
-        reference_states: np.ndarray,
-        *,
-        action_low: np.ndarray,
-        action_high: np.ndarray,
-        valid_low: np.ndarray,
-        valid_high: np.ndarray,
-        config: GALMPCConfig,
-        seed: np.random.Generator | int | None = None,
-    ) -> None:
-        self.model, self.task, self.config = model, task, config
-        self.bounds = {
-            "action_low": np.asarray(action_low, float),
-            "action_high": np.asarray(action_high, float),
-            "valid_low": np.asarray(valid_low, float),
-            "valid_high": np.asarray(valid_high, float),
-        }
-        self.rng = as_rng(seed)
-        self.mpc = GALMPC(
-            model,
-            task,
-            reference_times,
-            reference_states,
-            config=config,
-            rng=self.rng,
-            **self.bounds,
-        )
-
-    @classmethod
-    def for_plant(
-        cls,
-        model: ForwardModel,
-        plant: Plant,
-        task: Task,
-        reference_times: np.ndarray,
-        reference_states: np.ndarray,
-        *,
-        config: GALMPCConfig,
-        seed: np.random.Generator | int | None = None,
-    ) -> Controller:
-        return cls(
-            model,
-            task,
-            reference_times,
-            reference_states,
-            config=config,
-            seed=seed,
-            **plant_bounds(plant),
-        )
-
-    @property
-    def reference_times(self) -> np.ndarray:
-        return self.mpc.reference_times
-
-    @property
-    def reference_states(self) -> np.ndarray:
-        return self.mpc.reference_states
-
-    @property
-    def reference_index_(self) -> int:
-        return self.mpc.reference_index_
-
-    @property
-    def reference_state_(self) -> np.ndarray:
-        return self.mpc.reference_state_
-
-    def reset(self) -> Controller:
-        """Start of an episode."""
-        self.mpc.reset()
-        return self
-
-    def act(self, state: np.ndarray) -> np.ndarray:
-        """The action (nu,) for ``state`` (nx,)."""
-        return self.mpc.act(state)
-
-    def save(self, directory: str | os.PathLike) -> None:
-        """Write the controller to ``directory``: ``controller.json``, ``reference.npz`` and the
-        model (``model.npz`` + ``model.json``)."""
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        if not isinstance(self.model, LWPRModel):
-            raise ValueError("only controllers with a learned LWPRModel can be saved")
-        self.model.save(directory / "model.npz")
-        np.savez(
-            directory / "reference.npz", times=self.reference_times, states=self.reference_states
-        )
-        meta = {
-            "format_version": CONTROLLER_VERSION,
-            "kind": "rompla-controller",
-            "task": self.task.to_dict(),
-            "config": asdict(self.config),
-            "bounds": {k: v.tolist() for k, v in self.bounds.items()},
-            "rng_state": self.rng.bit_generator.state,
-        }
-        tmp = directory / "controller.json.tmp"
-        tmp.write_text(json.dumps(meta, indent=1))
-        os.replace(tmp, directory / "controller.json")
-
-    @classmethod
-    def load(cls, directory: str | os.PathLike) -> Controller:
-        """Read a controller written by :meth:`save`.
-
-        Raises:
-            FileNotFoundError: no controller in ``directory``.
-            ValueError: the files are not a rompla controller's.
-        """
-        directory = Path(directory)
-        path = directory / "controller.json"
-        if not path.is_file():
-            raise FileNotFoundError(f"no controller (controller.json) in {directory}")
-        try:
-            meta = json.loads(path.read_text())
-            if meta.get("kind") != "rompla-controller" or meta.get("format_version") != 1:
-                raise ValueError("not a rompla controller of format 1")
-            task = Task.from_dict(meta["task"])
-            config = GALMPCConfig(**_tuples(meta["config"]))
-            bounds = {k: np.array(v, float) for k, v in meta["bounds"].items()}
-        except (json.JSONDecodeError, KeyError, TypeError) as err:
-            raise ValueError(f"{path} is not a rompla controller: {err}") from err
-        model = LWPRModel.load(directory / "model.npz")
-        with np.load(directory / "reference.npz") as ref:
-            times, states = ref["times"], ref["states"]
-        rng = np.random.default_rng()
-        rng.bit_generator.state = meta["rng_state"]
-        return cls(model, task, times, states, config=config, seed=rng, **bounds)
-
-
-def _tuples(config: dict) -> dict:
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in config.items()}
-
-
-def load_controller(directory: str | os.PathLike) -> Controller:
-    """The controller a ``rompla learn`` run wrote: ``DIR/controller`` or ``DIR`` itself."""
-    directory = Path(directory)
-    inner = directory / "controller"
-    return Controller.load(inner if (inner / "controller.json").is_file() else directory)
 
 
 @dataclass(frozen=True)
@@ -436,52 +267,3 @@ class ClosedLoopLearner:
         learner.history = [EpisodeSummary(**e) for e in saved.payload["history"]]
         learner.data = TransitionBuffer.from_arrays(saved.arrays)
         return learner
-
-
-def evaluate(
-    controller: Controller,
-    make_plant: Callable[[int], Plant],
-    task: Task,
-    *,
-    episodes: int,
-    seconds: float = 10.0,
-    start_noise: np.ndarray | None = None,
-    seed: int = 0,
-) -> dict:
-    """Success rate of ``controller`` over noisy episodes, learning nothing.
-
-    Args:
-        controller: the controller (its model is not updated).
-        make_plant: ``seed -> plant`` with the noise to evaluate under.
-        task: the task; an episode succeeds when it reaches the goal region and then holds the
-            pole (``run_episode``'s definition) without touching the rail.
-        episodes: how many.
-        seconds: episode length.
-        start_noise: std of a Gaussian perturbation of the start state (nx,), or None.
-        seed: seeds plants and start perturbations.
-
-    Returns:
-        ``success_rate``, ``episodes``, ``mean_tracking_mse``, ``reached_goal_rate`` and
-        ``mean_act_ms``.
-    """
-    rng = np.random.default_rng(seed)
-    results, act_s, steps = [], 0.0, 0
-    for _ in range(episodes):
-        plant = make_plant(int(rng.integers(2**31)))
-        start = task.start.copy()
-        if start_noise is not None:
-            start = plant.wrap(start + rng.normal(0.0, 1.0, start.shape) * start_noise)
-            start = np.clip(start, plant.state_low, plant.state_high)
-        t0 = time.perf_counter()
-        record = run_episode(controller, plant, task, seconds=seconds, start=start)
-        act_s += time.perf_counter() - t0
-        steps += len(record.actions)
-        results.append(record)
-    mse = [r.tracking_mse for r in results if np.isfinite(r.tracking_mse)]
-    return {
-        "episodes": episodes,
-        "success_rate": float(np.mean([r.success for r in results])),
-        "reached_goal_rate": float(np.mean([r.reached_goal for r in results])),
-        "mean_tracking_mse": float(np.mean(mse)) if mse else float("nan"),
-        "mean_act_ms": 1e3 * act_s / max(steps, 1),
-    }

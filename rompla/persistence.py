@@ -16,7 +16,7 @@ import numpy as np
 
 from rompla.learning.model import ForwardModel, LWPRModel
 
-__all__ = ["Checkpoint", "load_checkpoint", "save_checkpoint"]
+__all__ = ["Checkpoint", "load_checkpoint", "save_checkpoint", "write_json"]
 
 FORMAT_VERSION = 1
 
@@ -112,3 +112,12 @@ def load_checkpoint(directory: str | os.PathLike, *, kind: str, task: str) -> Ch
     return Checkpoint(
         kind, found_task, int(state["step"]), model, arrays, state["rng_state"], state["payload"]
     )
+
+
+def write_json(path: str | os.PathLike, payload: dict) -> None:
+    """Write ``payload`` as JSON, atomically (a reader never sees half a file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(payload, indent=2, default=float))
+    os.replace(tmp, path)

@@ -22,9 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from rompla.tasks.task import Task
 from rompla.utils import check_finite, wrap_angles
 
-__all__ = ["default_order", "polynomial_basis", "smooth"]
+__all__ = ["default_order", "make_reference", "polynomial_basis", "smooth"]
 
 #: Fraction of the number of intervals ``K`` used as the default order (paper: 75-90 %).
 DEFAULT_ORDER_FRACTION = 0.8
@@ -145,3 +146,10 @@ def smooth(
     # The constrained fit meets the end points to rounding; restore their exact input values.
     fitted[0], fitted[-1] = x[0], x[-1]
     return fitted
+
+
+def make_reference(
+    times: np.ndarray, states: np.ndarray, task: Task, *, order: int | None = None
+) -> np.ndarray:
+    """The smoothed reference (K+1, nx) of a phase-1 trajectory (section V-B-1)."""
+    return smooth(times, states, order=order, periodic=task.periodic)

@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from importlib import resources
-from pathlib import Path
 
 import numpy as np
 
-from rompla.mountain_car import MountainCarPlant
-from rompla.plant import MujocoPlant, Plant, ProcessNoise, StateVariable
-from rompla.task import Task
+from rompla.plants.base import Plant, ProcessNoise
+from rompla.plants.cartpole import cartpole_plant
+from rompla.plants.mountain_car import MountainCarPlant
+from rompla.tasks.task import Task
 
-__all__ = ["TASKS", "cartpole_plant", "make", "model_path", "register"]
+__all__ = ["TASKS", "make", "register"]
 
 _Factory = Callable[..., tuple[Plant, Task]]
 TASKS: dict[str, _Factory] = {}
@@ -26,36 +25,6 @@ def register(name: str) -> Callable[[_Factory], _Factory]:
         return factory
 
     return add
-
-
-def model_path(name: str) -> Path:
-    """Path of a model shipped with rompla, e.g. ``model_path("cartpole.xml")``.
-
-    Installed wheels carry ``models/`` inside the package; a source checkout has it at the top.
-    """
-    candidates = [
-        Path(str(resources.files("rompla") / "models" / name)),
-        Path(__file__).resolve().parent.parent / "models" / name,
-    ]
-    for path in candidates:
-        if path.is_file():
-            return path
-    raise FileNotFoundError(f"model {name!r} not found; looked in {[str(c) for c in candidates]}")
-
-
-CARTPOLE_STATE = (
-    StateVariable("theta", "hinge", "pos"),
-    StateVariable("theta_dot", "hinge", "vel"),
-    StateVariable("x_dot", "slider", "vel"),
-    StateVariable("x", "slider", "pos"),
-)
-
-
-def cartpole_plant(
-    *, noise: ProcessNoise | None = None, rng: np.random.Generator | int | None = None
-) -> MujocoPlant:
-    """The MJCF cart-pole with the paper's state order ``(theta, theta_dot, x_dot, x)``."""
-    return MujocoPlant(model_path("cartpole.xml"), state=CARTPOLE_STATE, noise=noise, rng=rng)
 
 
 def _cartpole_task(
@@ -139,7 +108,7 @@ def make(
     """
     if name.startswith("dmc:"):
         # dm_control is imported only when one of its tasks is asked for.
-        from rompla.dmc import make_suite
+        from rompla.plants.dmc import make_suite
 
         return make_suite(name, noise=noise, rng=rng)
     try:

@@ -18,8 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rompla.plant import MujocoPlant, ProcessNoise, StateVariable
-from rompla.task import Task
+from rompla.plants.base import ProcessNoise
+from rompla.plants.mujoco_plant import MujocoPlant, StateVariable
+from rompla.tasks.task import Task
 
 __all__ = ["PREFIX", "SUITE_GOALS", "DmControlPlant", "SuiteGoal", "make_suite", "suite_score"]
 
@@ -48,7 +49,7 @@ def _suite(domain: str, task: str):
 
 
 class DmControlPlant(MujocoPlant):
-    """A dm_control suite task as a :class:`~rompla.plant.Plant`.
+    """A dm_control suite task as a :class:`~rompla.plants.base.Plant`.
 
     The state is read from the environment's physics by named scalar joints (default: each
     joint's position, then each velocity; unlimited hinges are periodic), the action bounds from

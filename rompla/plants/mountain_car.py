@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rompla.plant import PlantBase, ProcessNoise
+from rompla.plants.base import PlantBase, ProcessNoise
 
 __all__ = ["MountainCarParams", "MountainCarPlant"]
 
@@ -31,7 +31,7 @@ class MountainCarParams:
 
 
 class MountainCarPlant(PlantBase):
-    """The mountain car behind the :class:`~rompla.plant.Plant` interface.
+    """The mountain car behind the :class:`~rompla.plants.base.Plant` interface.
 
     State ``(position, velocity)``; action ``(force,)`` in ``[-1, 1]``.  Every state in the box is
     valid: the left wall stops the car, it does not end the run.

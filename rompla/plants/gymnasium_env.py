@@ -3,9 +3,10 @@
 Where the state comes from:
 
 * **MuJoCo envs** (``env.unwrapped`` has ``model``, ``data`` and ``frame_skip``, as gymnasium's
-  ``MujocoEnv`` does): the simulator, through a :class:`~rompla.plant.MujocoPlant` that steps the
-  env's own ``MjData``.  The state is each joint's position, then each velocity; bounds come from
-  ``ctrlrange`` and ``jnt_range``; ``rollout`` is batched.  Every joint must be a hinge or slide
+  ``MujocoEnv`` does): the simulator, through a
+  :class:`~rompla.plants.mujoco_plant.MujocoPlant` that steps the env's own ``MjData``.  The state
+  is each joint's position, then each velocity; bounds come from ``ctrlrange`` and ``jnt_range``;
+  ``rollout`` is batched.  Every joint must be a hinge or slide
   (Ant and Humanoid have a free joint: use ``state="observation"``).  The env's ``terminated``
   is a task rule (InvertedPendulum ends beyond 0.2 rad), not physics, so it is not applied.
 * **Envs with a settable ``env.unwrapped.state``** (classic control: Pendulum, MountainCar...):
@@ -32,7 +33,8 @@ from typing import TYPE_CHECKING, Any
 import mujoco
 import numpy as np
 
-from rompla.plant import MujocoPlant, PlantBase, ProcessNoise
+from rompla.plants.base import PlantBase, ProcessNoise
+from rompla.plants.mujoco_plant import MujocoPlant
 from rompla.utils import as_rng
 
 if TYPE_CHECKING:

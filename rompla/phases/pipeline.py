@@ -11,18 +11,15 @@ from pathlib import Path
 
 import numpy as np
 
-from rompla.closed_loop import (
-    ClosedLoopLearner,
-    Controller,
-    EpisodeSummary,
-    Phase2Config,
-    make_reference,
-)
-from rompla.kipla import IterationRecord, KiPLA, KiPLAConfig
+from rompla.control.controller import Controller
+from rompla.control.smoothing import make_reference
 from rompla.learning.model import ForwardModel, LWPRModel, model_size
-from rompla.plant import Plant
-from rompla.presets import preset
-from rompla.task import Task
+from rompla.persistence import write_json
+from rompla.phases.closed_loop import ClosedLoopLearner, EpisodeSummary, Phase2Config
+from rompla.phases.kipla import IterationRecord, KiPLA, KiPLAConfig
+from rompla.phases.presets import preset
+from rompla.plants.base import Plant
+from rompla.tasks.task import Task
 from rompla.viz.logger import Logger, NullLogger
 
 __all__ = [
@@ -34,15 +31,6 @@ __all__ = [
     "new_model",
     "write_json",
 ]
-
-
-def write_json(path: str | os.PathLike, payload: dict) -> None:
-    """Write ``payload`` as JSON, atomically (a reader never sees half a file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(payload, indent=2, default=float))
-    os.replace(tmp, path)
 
 
 def new_model(plant: Plant, task: Task, *, plain: bool = False) -> LWPRModel:
@@ -101,7 +89,7 @@ def learn_phase1(
         progress: print a progress bar.
 
     Returns:
-        The finished :class:`~rompla.kipla.KiPLA` (``solved``, ``history``, ``model``, ...).
+        The finished :class:`~rompla.phases.kipla.KiPLA` (``solved``, ``history``, ``model``, ...).
     """
     settings = preset(task.name)
     config = config or settings.kipla
@@ -185,7 +173,7 @@ def log_execution(logger: Logger, plant: Plant, states: np.ndarray, actions: np.
     )
     names = plant.state_names
     if "theta" in names and "x" in names and hasattr(plant, "model"):
-        from rompla.cartpole import CartPoleParams
+        from rompla.plants.cartpole import CartPoleParams
 
         params = CartPoleParams.from_model(plant.model)
         x = names.index("x")
