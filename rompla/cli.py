@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,8 +18,9 @@ NOT_SOLVED = 3
 
 def _write_json(path: str | None, payload: dict) -> None:
     if path:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(json.dumps(payload, indent=2))
+        from rompla.persistence import write_json
+
+        write_json(path, payload)
         print(f"wrote {path}")
 
 
@@ -146,7 +146,6 @@ def _cmd_learn(args: argparse.Namespace) -> int:
 
 def _score_suite(result, plant, args: argparse.Namespace) -> None:
     """The suite's own score of a dm_control controller, to ``DIR/suite_score.json``."""
-    from pathlib import Path
 
     from rompla.persistence import write_json
     from rompla.plants.dmc import suite_score

@@ -1,4 +1,5 @@
-"""Checkpoints of learning runs: model, data arrays, history and RNG, written crash-safe.
+"""Run folders on disk: JSON written atomically, and checkpoints of learning runs (model, data
+arrays, history and RNG), written crash-safe.
 
 A checkpoint is a folder.  The model and array files carry the number of the completed step they
 belong to, and ``state.json`` (which names them) is replaced last and atomically, so a run killed at
@@ -11,10 +12,12 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rompla.learning.model import ForwardModel, LWPRModel
+if TYPE_CHECKING:  # the models write their files with write_json, so import them lazily
+    from rompla.learning.model import ForwardModel, LWPRModel
 
 __all__ = ["Checkpoint", "load_checkpoint", "save_checkpoint", "write_json"]
 
@@ -72,9 +75,7 @@ def save_checkpoint(
         "rng_state": rng.bit_generator.state,
         "payload": payload,
     }
-    tmp = directory / "state.json.tmp"
-    tmp.write_text(json.dumps(state, indent=1))
-    os.replace(tmp, directory / "state.json")
+    write_json(directory / "state.json", state)
     keep = {data_file, model_file, model_file and model_file.replace(".npz", ".json")}
     for old in [*directory.glob("model-*"), *directory.glob("data-*")]:
         if old.name not in keep:
@@ -104,6 +105,8 @@ def load_checkpoint(directory: str | os.PathLike, *, kind: str, task: str) -> Ch
         )
     if found_task != task:
         raise ValueError(f"checkpoint is of task {found_task!r}, not {task!r}")
+    from rompla.learning.model import LWPRModel
+
     model = None
     if state["model_file"] is not None:
         model = LWPRModel.load(directory / state["model_file"])
@@ -115,7 +118,8 @@ def load_checkpoint(directory: str | os.PathLike, *, kind: str, task: str) -> Ch
 
 
 def write_json(path: str | os.PathLike, payload: dict) -> None:
-    """Write ``payload`` as JSON, atomically (a reader never sees half a file)."""
+    """Write ``payload`` as JSON, atomically (a reader never sees half a file), creating its
+    folder; numpy scalars are written as floats."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")

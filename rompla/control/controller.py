@@ -11,6 +11,7 @@ import numpy as np
 
 from rompla.control.galmpc import GALMPC, GALMPCConfig
 from rompla.learning.model import ForwardModel, LWPRModel
+from rompla.persistence import write_json
 from rompla.plants.base import Plant, plant_bounds
 from rompla.tasks.task import Task
 from rompla.utils import as_rng
@@ -133,9 +134,7 @@ class Controller:
             "bounds": {k: v.tolist() for k, v in self.bounds.items()},
             "rng_state": self.rng.bit_generator.state,
         }
-        tmp = directory / "controller.json.tmp"
-        tmp.write_text(json.dumps(meta, indent=1))
-        os.replace(tmp, directory / "controller.json")
+        write_json(directory / "controller.json", meta)
 
     @classmethod
     def load(cls, directory: str | os.PathLike) -> Controller:

@@ -17,6 +17,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from rompla.learning.lwpr import LWPR
+from rompla.persistence import write_json
 from rompla.utils import check_finite, wrap_angles
 
 __all__ = [
@@ -380,7 +381,7 @@ class LWPRModel:
             "kinematic": [list(p) for p in self.structure.kinematic],
             "lwpr_options": {k: _plain(v) for k, v in self.lwpr_options.items()},
         }
-        path.with_suffix(".json").write_text(json.dumps(meta))
+        write_json(path.with_suffix(".json"), meta)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> LWPRModel:
