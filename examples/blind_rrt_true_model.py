@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> dict:
     config = rompla.BlindRRTConfig(
         max_nodes=args.nodes, goal_bias=0.2, goal_region=True, batch_size=16
     )
-    plan = rompla.BlindRRT.for_plant(model, task, plant, config=config, rng=args.seed).plan(
+    plan = rompla.BlindRRT.for_plant(model, plant, task, config=config, rng=args.seed).plan(
         task.start
     )
     replay = execute_open_loop(plant, task.start, plan.actions)

@@ -180,7 +180,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         episodes=args.episodes,
         seconds=args.seconds,
         start_noise=start_noise,
-        seed=args.seed,
+        rng=args.seed,
     )
     result = {"task": name, "noise": args.noise, **result}
     for key, value in result.items():

@@ -8,6 +8,7 @@ import pytest
 import rompla
 from rompla.learning.model import TrueModel
 from rompla.planning import BlindRRT, BlindRRTConfig, NearestIndex
+from rompla.plants.base import Bounds
 from rompla.tasks.task import Task
 
 
@@ -31,14 +32,14 @@ def _plane_task(*, goal=(9.0, 9.0), tolerance=0.1, low=-10.0, high=10.0) -> Task
     )
 
 
+_UNIT_SQUARE = Bounds(-np.ones(2), np.ones(2), -np.ones(2), np.ones(2))
+
+
 def _plane_planner(config: BlindRRTConfig, *, task: Task | None = None, rng=0) -> BlindRRT:
     return BlindRRT(
         _integrator(),
         task or _plane_task(),
-        action_low=np.array([-1.0, -1.0]),
-        action_high=np.array([1.0, 1.0]),
-        valid_low=np.array([-1.0, -1.0]),
-        valid_high=np.array([1.0, 1.0]),
+        bounds=_UNIT_SQUARE,
         config=config,
         rng=rng,
     )
@@ -99,10 +100,7 @@ def test_every_expansion_keeps_the_branch_farthest_from_the_tree():
     planner = BlindRRT(
         model,
         task,
-        action_low=-np.ones(2),
-        action_high=np.ones(2),
-        valid_low=-np.ones(2),
-        valid_high=np.ones(2),
+        bounds=_UNIT_SQUARE,
         config=BlindRRTConfig(n_candidates=c, hold_steps=hold, max_nodes=60, goal_bias=0.0),
         rng=7,
     )
@@ -147,10 +145,7 @@ def test_goal_bias_selects_near_the_goal(goal_region):
     planner = BlindRRT(
         model,
         task,
-        action_low=-np.ones(2),
-        action_high=np.ones(2),
-        valid_low=-np.ones(2),
-        valid_high=np.ones(2),
+        bounds=_UNIT_SQUARE,
         config=BlindRRTConfig(max_nodes=80, hold_steps=1, goal_bias=1.0, goal_region=goal_region),
         rng=5,
     )
@@ -244,7 +239,7 @@ def test_nearest_index_rejects_bad_input():
 def mountain_car_plan():
     plant, task = rompla.make("mountain-car")
     planner = BlindRRT.for_plant(
-        TrueModel.of_plant(plant), task, plant, config=BlindRRTConfig(max_nodes=3000), rng=0
+        TrueModel.of_plant(plant), plant, task, config=BlindRRTConfig(max_nodes=3000), rng=0
     )
     return plant, task, planner.plan()
 
@@ -298,8 +293,8 @@ def test_cartpole_nodes_stay_on_the_rail():
     plant, task = rompla.make("cartpole-swingup")
     planner = BlindRRT.for_plant(
         TrueModel.cartpole(plant),
-        task,
         plant,
+        task,
         config=BlindRRTConfig(max_nodes=300, batch_size=8),
         rng=0,
     )
@@ -371,23 +366,27 @@ def test_bad_config_raises(options):
 
 
 def test_bad_bounds_raise():
-    model, task = _integrator(), _plane_task()
     ok = {
         "action_low": -np.ones(2),
         "action_high": np.ones(2),
-        "valid_low": -np.ones(2),
-        "valid_high": np.ones(2),
+        "state_low": -np.ones(2),
+        "state_high": np.ones(2),
     }
-    for key, value in [
-        ("action_low", -np.ones(3)),
-        ("action_high", -2 * np.ones(2)),
-        ("valid_low", np.array([np.nan, 0.0])),
-        ("valid_high", -2 * np.ones(2)),
+    for key, value, match in [
+        ("action_low", -np.ones(3), "one shape"),
+        ("action_high", -2 * np.ones(2), "action_low must not exceed action_high"),
+        ("action_high", [1.0, np.inf], "action bounds must be finite"),
+        ("state_low", np.array([np.nan, 0.0]), "must not be NaN"),
+        ("state_high", -2 * np.ones(2), "state_low must not exceed state_high"),
     ]:
-        with pytest.raises(ValueError):
-            BlindRRT(model, task, **{**ok, key: value})
+        with pytest.raises(ValueError, match=match):
+            Bounds(**{**ok, key: value})
+    model, task = _integrator(), _plane_task()
+    one_action = Bounds(-np.ones(1), np.ones(1), -np.ones(2), np.ones(2))
+    with pytest.raises(ValueError, match="for 2 states and 1 actions, expected 2 and 2"):
+        BlindRRT(model, task, bounds=one_action)
     with pytest.raises(ValueError, match="state dimensions"):
-        BlindRRT(TrueModel.of_plant(rompla.make("cartpole-swingup")[0]), task, **ok)
+        BlindRRT(TrueModel.of_plant(rompla.make("cartpole-swingup")[0]), task, bounds=_UNIT_SQUARE)
 
 
 # -- the benchmark's plumbing ---------------------------------------------------------------------

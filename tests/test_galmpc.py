@@ -1,13 +1,17 @@
 """GAL-MPC: reference selection, eq. 4 with and without active learning, horizon balancing."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 import rompla
 from rompla import ProcessNoise, Task
 from rompla.control.galmpc import GALMPC, GALMPCConfig
+from rompla.control.genetic import GeneticConfig
 from rompla.learning.model import TrueModel
 from rompla.phases.episodes import run_episode
+from rompla.plants.base import Bounds
 
 
 class PointModel:
@@ -50,22 +54,31 @@ def point_task(goal=(0.0, 0.0), tolerance=(0.05, 0.5)):
     )
 
 
-def point_controller(model=None, task=None, ref=None, **config):
+def point_controller(
+    model=None, task=None, ref=None, *, generations=None, horizon_generations=None, **config
+):
     model = PointModel() if model is None else model
     task = point_task(goal=(10.0, 0.0)) if task is None else task
     if ref is None:
         x = np.linspace(0.0, 2.0, 21)
         ref = np.stack([x, np.full_like(x, 1.0)], axis=1)
     config.setdefault("mode", "one_step")
+    defaults = GALMPCConfig()
+    if generations is not None:
+        config["one_step_ga"] = replace(defaults.one_step_ga, max_generations=generations)
+    if horizon_generations is not None:
+        config["horizon_ga"] = replace(defaults.horizon_ga, max_generations=horizon_generations)
     return GALMPC(
         model,
         task,
         model.dt * np.arange(len(ref)),
         ref,
-        action_low=-np.ones(model.action_dim) * 2,
-        action_high=np.ones(model.action_dim) * 2,
-        valid_low=[-5.0, -np.inf],
-        valid_high=[5.0, np.inf],
+        bounds=Bounds(
+            -2 * np.ones(model.action_dim),
+            2 * np.ones(model.action_dim),
+            [-5.0, -np.inf],
+            [5.0, np.inf],
+        ),
         config=GALMPCConfig(**config),
         rng=0,
     )
@@ -80,14 +93,14 @@ def test_reference_index_never_moves_back_and_reaches_the_end():
     for k in range(30):
         x = min(0.1 * max(k - 2, 0), 2.0) + rng.normal(0, 0.02)
         ctl.act(np.array([x, 1.0]))
-        indices.append(ctl.reference_index_)
+        indices.append(ctl.reference.index)
     assert indices[-1] == 20
     ctl.act(np.array([0.0, 0.0]))
-    indices.append(ctl.reference_index_)
+    indices.append(ctl.reference.index)
     assert np.all(np.diff(indices) >= 0) and indices[-1] == 20
-    np.testing.assert_array_equal(ctl.reference_state_, [2.0, 1.0])
+    np.testing.assert_array_equal(ctl.reference.point, [2.0, 1.0])
     ctl.reset()
-    assert ctl.reference_index_ == 0
+    assert ctl.reference.index == 0
 
 
 def test_selection_does_not_stall_short_of_a_reference_the_state_follows():
@@ -99,12 +112,12 @@ def test_selection_does_not_stall_short_of_a_reference_the_state_follows():
     for ctl in (stalled, follows):
         for _ in range(40):
             ctl.act(np.array([1.93, 0.0]))
-    assert stalled.reference_index_ in (15, 16)  # nearest-point selection alone stalls
-    assert follows.reference_index_ == 19
+    assert stalled.reference.index in (15, 16)  # nearest-point selection alone stalls
+    assert follows.reference.index == 19
     # and in the goal region the reference counts as done
     in_goal = point_controller(task=point_task(goal=(1.0, 0.0), tolerance=(0.5, 1.0)), ref=ref)
     in_goal.act(np.array([0.9, 0.0]))
-    assert in_goal.reference_index_ == 19
+    assert in_goal.reference.index == 19
 
 
 # -- one-step mode (eq. 4) -------------------------------------------------------------------------
@@ -130,13 +143,13 @@ def test_one_step_matches_a_brute_force_grid(cartpole_true, u_star):
     )
     u = ctl.act(state)
     grid = np.linspace(-10.0, 10.0, 4001)[:, None]
-    grid_costs = ctl.stage_cost(
+    grid_costs = ctl.cost.stage(
         model.predict_next(np.repeat(state[None], len(grid), 0), grid), 0.0, target
     )
-    assert ctl.last_cost_ <= grid_costs.min() + 1e-4
+    assert ctl.last_cost <= grid_costs.min() + 1e-4
     assert u[0] == pytest.approx(grid[np.argmin(grid_costs), 0], abs=0.05)
     assert u[0] == pytest.approx(u_star, abs=0.05)
-    np.testing.assert_allclose(ctl.target_state_, task.difference(target, 0.0))
+    np.testing.assert_allclose(ctl.target_state, task.difference(target, 0.0))
 
 
 def test_one_step_evaluates_a_generation_in_one_batched_call():
@@ -164,7 +177,7 @@ def test_active_learning_pulls_towards_uncertainty_only_when_k_is_positive():
         model = PointModel(wild_from=0.05, wild_std=0.5)
         ctl = point_controller(model=model, task=task, ref=ref, K=k, d=(0.5, 25.0), generations=15)
         ctl.act(np.zeros(2))
-        chosen[k] = ctl.last_prediction_[0]
+        chosen[k] = ctl.last_prediction[0]
     assert abs(chosen[0.0]) < 0.01  # pure tracking: stay
     assert chosen[2.0] > 0.05  # exploring: into the uncertain region ...
     assert chosen[2.0] < 0.2  # ... but D keeps it near the reference
@@ -181,7 +194,7 @@ def test_horizon_mode_balances_the_cartpole_under_force_noise():
     assert len(record.actions) == 250
     assert task.is_goal(record.states[-1])
     assert np.max(np.abs(record.states[:, 0])) < 0.3
-    assert ctl.last_mode_ == "horizon"
+    assert ctl.last_mode == "horizon"
 
 
 def test_horizon_mode_one_call_per_period_and_deterministic():
@@ -209,18 +222,18 @@ def test_horizon_mode_tracks_the_reference_ahead():
     for _ in range(20):
         state = model.predict_next(state[None], ctl.act(state)[None])[0]
     # the reference moves at 1 m/s: after 2 s the point is near its end, x = 2
-    assert ctl.reference_index_ == 19  # the state before the last step
+    assert ctl.reference.index == 19  # the state before the last step
     assert state[0] == pytest.approx(2.0, abs=0.15)
 
 
 def test_hybrid_switches_to_horizon_at_the_end_of_the_reference():
     ctl = point_controller(mode="hybrid", horizon_blocks=2, block_steps=2)
     ctl.act(np.zeros(2))
-    assert ctl.last_mode_ == "one_step"
+    assert ctl.last_mode == "one_step"
     for k in range(1, 21):
         ctl.act(np.array([0.1 * k, 1.0]))
-        assert ctl.reference_index_ == k
-        assert ctl.last_mode_ == ("horizon" if k == 20 else "one_step")
+        assert ctl.reference.index == k
+        assert ctl.last_mode == ("horizon" if k == 20 else "one_step")
 
 
 # -- episodes and inputs ---------------------------------------------------------------------------
@@ -265,21 +278,22 @@ def test_run_episode_hold_box():
 def test_bad_inputs():
     model, task = PointModel(), point_task()
     ref = np.zeros((3, 2))
-    kwargs = dict(action_low=[-1.0], action_high=[1.0])
+    free = ([-np.inf, -np.inf], [np.inf, np.inf])
+    kwargs = dict(bounds=Bounds([-1.0], [1.0], *free))
     with pytest.raises(ValueError, match="reference_states"):
         GALMPC(model, task, [0.0, 0.1, 0.2], np.zeros((3, 3)), **kwargs)
     with pytest.raises(ValueError, match="increasing"):
         GALMPC(model, task, [0.0, 0.2, 0.1], ref, **kwargs)
-    with pytest.raises(ValueError, match="action_low"):
-        GALMPC(model, task, [0.0, 0.1, 0.2], ref, action_low=[1.0], action_high=[-1.0])
-    with pytest.raises(ValueError, match="action_low"):
-        GALMPC(model, task, [0.0, 0.1, 0.2], ref, action_low=[-1.0, 0.0], action_high=[1.0])
+    with pytest.raises(ValueError, match="action_low must be below action_high"):
+        GALMPC(model, task, [0.0, 0.1, 0.2], ref, bounds=Bounds([1.0], [1.0], *free))
+    with pytest.raises(ValueError, match="bounds are for 2 states and 2 actions"):
+        GALMPC(model, task, [0.0, 0.1, 0.2], ref, bounds=Bounds([-1.0, 0.0], [1.0, 1.0], *free))
     with pytest.raises(ValueError, match="finite"):
         GALMPC(model, task, [0.0, 0.1, 0.2], ref + np.nan, **kwargs)
     with pytest.raises(ValueError, match="mode"):
         GALMPCConfig(mode="two_step")
-    with pytest.raises(ValueError, match="population"):
-        GALMPCConfig(population=1)
+    with pytest.raises(ValueError, match="max_generations"):
+        GALMPCConfig(horizon_ga=GeneticConfig())
     with pytest.raises(ValueError, match="K"):
         GALMPCConfig(K=-1.0)
     ctl = GALMPC(model, task, [0.0, 0.1, 0.2], ref, **kwargs)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rompla.control.genetic import GeneticOptimizer
+from rompla.control.genetic import GeneticConfig, GeneticOptimizer
 
 
 def sphere(center):
@@ -20,15 +20,8 @@ def sphere(center):
 )
 def test_minimises_a_shifted_quadratic(shape, crossover):
     center = np.linspace(-0.8, 1.7, int(np.prod(shape))).reshape(shape)
-    opt = GeneticOptimizer(
-        -5.0,
-        5.0,
-        shape=shape,
-        crossover=crossover,
-        mutation_decay=0.95,
-        rng=0,
-        max_generations=150,
-    )
+    config = GeneticConfig(crossover=crossover, mutation_decay=0.95, max_generations=150)
+    opt = GeneticOptimizer(-5.0, 5.0, shape=shape, config=config, rng=0)
     result = opt.optimize(sphere(center)).result
     assert result.x_best.shape == shape
     np.testing.assert_allclose(result.x_best, center, atol=0.05)
@@ -39,14 +32,16 @@ def test_minimises_a_shifted_quadratic(shape, crossover):
 
 def test_sphere_minimum_at_zero_with_array_bounds():
     lower, upper = np.array([-1.0, -2.0, -3.0]), np.array([2.0, 1.0, 0.5])
-    opt = GeneticOptimizer(lower, upper, rng=1, mutation_decay=0.9)
+    opt = GeneticOptimizer(lower, upper, config=GeneticConfig(mutation_decay=0.9), rng=1)
     result = opt.optimize(sphere(np.zeros(3)), generations=80).result
     assert result.f_best < 1e-4
 
 
 def test_stays_in_bounds_and_finds_a_minimum_on_the_boundary():
     lower, upper = np.array([-1.0, 0.0]), np.array([1.0, 0.5])
-    opt = GeneticOptimizer(lower, upper, mutation_scale=0.5, population=16, rng=2)
+    opt = GeneticOptimizer(
+        lower, upper, config=GeneticConfig(mutation_scale=0.5, population=16), rng=2
+    )
     for _ in range(60):
         x = opt.ask()
         assert x.shape == (16, 2)
@@ -62,7 +57,9 @@ def test_elitism_makes_the_generation_best_non_increasing():
     def rastrigin(x):
         return np.sum(weights * (x**2 - np.cos(2 * np.pi * x)), axis=1)
 
-    opt = GeneticOptimizer(-3.0, 3.0, shape=(6,), elite=1, mutation_scale=0.2, rng=4)
+    opt = GeneticOptimizer(
+        -3.0, 3.0, shape=(6,), config=GeneticConfig(elite=1, mutation_scale=0.2), rng=4
+    )
     best = []
     for _ in range(40):
         x = opt.ask()
@@ -87,7 +84,9 @@ def test_deterministic_for_a_seed():
 
 
 def test_warm_starts():
-    opt = GeneticOptimizer([-2.0, -2.0], [2.0, 2.0], population=10, elite=2, rng=5)
+    opt = GeneticOptimizer(
+        [-2.0, -2.0], [2.0, 2.0], config=GeneticConfig(population=10, elite=2), rng=5
+    )
     # a mean opens the first generation, the others around it
     x = opt.reset(mean=[1.0, -1.0]).ask()
     np.testing.assert_array_equal(x[0], [1.0, -1.0])
@@ -95,13 +94,13 @@ def test_warm_starts():
     # an evaluated population (e.g. shifted from the last control step): its best survive
     previous = np.linspace(-1.5, 1.5, 20).reshape(10, 2)
     costs = np.arange(10.0)[::-1]
-    x = opt.reset(population=previous, costs=costs).ask()
+    x = opt.reset(candidates=previous, costs=costs).ask()
     np.testing.assert_array_equal(x[:2], previous[[9, 8]])
     assert opt.result.x_best is None and opt.result.generations == 0
-    # seeds go into the next generation
-    opt.seed_population(np.array([0.25, 0.75]))
-    x = opt.ask()
-    assert any(np.array_equal(row, [0.25, 0.75]) for row in x)
+    # candidates without costs (e.g. the last action) close the first generation, clipped
+    x = opt.reset(candidates=np.array([[0.25, 0.75], [3.0, -1.0]])).ask()
+    np.testing.assert_array_equal(x[-2:], [[0.25, 0.75], [2.0, -1.0]])
+    assert np.all((x >= -2.0) & (x <= 2.0))
     opt.tell(x, np.zeros(10))
     assert opt.stop() == {"tolfun": 1e-12}
     gen_x, gen_c = opt.last_generation
@@ -110,7 +109,9 @@ def test_warm_starts():
 
 
 def test_non_finite_costs_rank_last():
-    opt = GeneticOptimizer(-1.0, 1.0, shape=(1,), population=4, elite=1, rng=6)
+    opt = GeneticOptimizer(
+        -1.0, 1.0, shape=(1,), config=GeneticConfig(population=4, elite=1), rng=6
+    )
     x = opt.ask()
     opt.tell(x, np.array([np.nan, 3.0, np.inf, 5.0]))
     assert opt.result.f_best == 3.0
@@ -127,19 +128,27 @@ def test_bad_arguments():
     with pytest.raises(ValueError, match="finite"):
         GeneticOptimizer([0.0, -np.inf], [1.0, 1.0])
     with pytest.raises(ValueError, match="population"):
-        GeneticOptimizer(0.0, 1.0, shape=(1,), population=1)
+        GeneticConfig(population=1)
     with pytest.raises(ValueError, match="elite"):
-        GeneticOptimizer(0.0, 1.0, shape=(1,), population=4, elite=4)
+        GeneticConfig(population=4, elite=4)
     with pytest.raises(ValueError, match="crossover"):
-        GeneticOptimizer(0.0, 1.0, shape=(1,), crossover="one-point")
+        GeneticConfig(crossover="one-point")
     with pytest.raises(ValueError, match="mutation_rate"):
-        GeneticOptimizer(0.0, 1.0, shape=(1,), mutation_rate=2.0)
-    opt = GeneticOptimizer(np.zeros(2), np.ones(2), population=4)
+        GeneticConfig(mutation_rate=2.0)
+    with pytest.raises(ValueError, match="max_generations"):
+        GeneticConfig(max_generations=0)
+    with pytest.raises(ValueError, match="GeneticConfig"):
+        GeneticOptimizer(0.0, 1.0, config={"population": 4})
+    opt = GeneticOptimizer(np.zeros(2), np.ones(2), config=GeneticConfig(population=4))
     with pytest.raises(ValueError, match="population must have shape"):
         opt.tell(np.zeros((4, 3)), np.zeros(4))
     with pytest.raises(ValueError, match="costs must have shape"):
         opt.tell(np.zeros((4, 2)), np.zeros(5))
-    with pytest.raises(ValueError, match="seed must have shape"):
-        opt.seed_population(np.zeros(3))
+    with pytest.raises(ValueError, match="candidates must have shape"):
+        opt.reset(candidates=np.zeros(3))
+    with pytest.raises(ValueError, match="at most population"):
+        opt.reset(candidates=np.zeros((5, 2)))
+    with pytest.raises(ValueError, match="without candidates"):
+        opt.reset(costs=np.zeros(4))
     with pytest.raises(ValueError, match="generations"):
         opt.optimize(lambda x: x.sum(1))

@@ -75,7 +75,7 @@ def test_several_plans_per_iteration_execute_the_shortest():
     kipla = KiPLA(plant, task, model, config=_config(plans_per_iteration=4), rng=3)
     kipla.iteration()
     # The same four trees, grown from the same generator, one after the other.
-    planner = rompla.BlindRRT.for_plant(model, task, plant, config=kipla.config.planner, rng=3)
+    planner = rompla.BlindRRT.for_plant(model, plant, task, config=kipla.config.planner, rng=3)
     plans = [planner.plan(task.start) for _ in range(4)]
     assert all(p.reached_goal for p in plans)
     durations = sorted(p.duration_s for p in plans)
@@ -107,7 +107,7 @@ def test_several_plans_per_iteration_can_execute_the_most_confident():
     config = _config(plans_per_iteration=4, plan_selection="confident")
     kipla = KiPLA(plant, task, model, config=config, rng=6)
     kipla.iteration()
-    planner = rompla.BlindRRT.for_plant(model, task, plant, config=config.planner, rng=6)
+    planner = rompla.BlindRRT.for_plant(model, plant, task, config=config.planner, rng=6)
     plans = [planner.plan(task.start) for _ in range(4)]
     assert all(p.reached_goal for p in plans)
     # The oracle: the summed distance from the floor along each plan (weighted, as the task's

@@ -92,7 +92,7 @@ def run(
             controller.reference_times,
             controller.reference_states,
             config=replace(controller.config, mode="one_step"),
-            seed=seed,
+            rng=seed,
         )
         replay = _OpenLoop(learned.kipla.last_plan.actions)
         row["eval"] = {}
@@ -104,7 +104,7 @@ def run(
                 ("open_loop", replay),
             ):
                 cell[name] = evaluate(
-                    ctrl, _plants(task, sigma), spec, episodes=episodes, seed=1000 + seed
+                    ctrl, _plants(task, sigma), spec, episodes=episodes, rng=1000 + seed
                 )
             row["eval"][f"{sigma:g}N"] = cell
         if start_noise:
@@ -116,7 +116,7 @@ def run(
                     spec,
                     episodes=episodes,
                     start_noise=start_noise * spec.tolerance,
-                    seed=2000 + seed,
+                    rng=2000 + seed,
                 )
             }
         # Controller step latency as measured over the middle noise level's episodes.
@@ -142,11 +142,11 @@ def _active(learned, task: str, seed: int, K: float, settings, episodes: int) ->
         times,
         reference,
         config=config.mpc,
-        seed=seed,
+        rng=seed,
     )
     learner = ClosedLoopLearner(plant, spec, controller, config=config, rng=seed + 1)
     learner.run()
-    score = evaluate(controller, _plants(task, 1.0), spec, episodes=episodes, seed=1000 + seed)
+    score = evaluate(controller, _plants(task, 1.0), spec, episodes=episodes, rng=1000 + seed)
     return {
         "K": K,
         "phase2_episodes": len(learner.history),

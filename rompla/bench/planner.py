@@ -31,6 +31,7 @@ import numpy as np
 
 from rompla.learning.model import TrueModel
 from rompla.planning import BlindRRT, BlindRRTConfig
+from rompla.plants.base import Bounds
 from rompla.plants.cartpole import CartPoleEquations, CartPoleParams, rk4_state
 from rompla.tasks.registry import make
 from rompla.tasks.task import Task
@@ -73,7 +74,7 @@ def _blind_rrt_trials(
     config = replace(config, max_time_s=time_limit)
     out = []
     for i in range(trials):
-        result = BlindRRT.for_plant(model, task, plant, config=config, rng=seed + i).plan(start)
+        result = BlindRRT.for_plant(model, plant, task, config=config, rng=seed + i).plan(start)
         out.append(
             {
                 "success": bool(result.reached_goal and task.is_goal(result.states[-1])),
@@ -321,10 +322,7 @@ def expansion_rates(
         planner = BlindRRT(
             model,
             task,
-            action_low=-np.ones(4),
-            action_high=np.ones(4),
-            valid_low=np.full(4, -np.inf),
-            valid_high=np.full(4, np.inf),
+            bounds=Bounds(-np.ones(4), np.ones(4), np.full(4, -np.inf), np.full(4, np.inf)),
             config=replace(config, max_nodes=size + measure),
             rng=seed,
         )

@@ -10,16 +10,17 @@ from pathlib import Path
 import numpy as np
 
 from rompla.control.galmpc import GALMPC, GALMPCConfig
+from rompla.control.reference import ReferenceTracker
 from rompla.learning.model import ForwardModel, LWPRModel
 from rompla.persistence import write_json
-from rompla.plants.base import Plant, plant_bounds
+from rompla.plants.base import Bounds, Plant
 from rompla.tasks.task import Task
 from rompla.utils import as_rng
 
 __all__ = ["Controller", "load_controller"]
 
 
-CONTROLLER_VERSION = 1
+CONTROLLER_VERSION = 2
 
 
 class Controller:
@@ -30,10 +31,9 @@ class Controller:
         task: metric and goal.
         reference_times: (K+1,), s.
         reference_states: (K+1, nx).
-        action_low, action_high: action bounds (nu,).
-        valid_low, valid_high: the valid region (nx,).
+        bounds: the action bounds and the valid region.
         config: GAL-MPC options.
-        seed: seeds the GA; a reloaded controller continues from the saved generator state.
+        rng: seeds the GA; a reloaded controller continues from the saved generator state.
     """
 
     def __init__(
@@ -43,29 +43,20 @@ class Controller:
         reference_times: np.ndarray,
         reference_states: np.ndarray,
         *,
-        action_low: np.ndarray,
-        action_high: np.ndarray,
-        valid_low: np.ndarray,
-        valid_high: np.ndarray,
+        bounds: Bounds,
         config: GALMPCConfig,
-        seed: np.random.Generator | int | None = None,
+        rng: np.random.Generator | int | None = None,
     ) -> None:
-        self.model, self.task, self.config = model, task, config
-        self.bounds = {
-            "action_low": np.asarray(action_low, float),
-            "action_high": np.asarray(action_high, float),
-            "valid_low": np.asarray(valid_low, float),
-            "valid_high": np.asarray(valid_high, float),
-        }
-        self.rng = as_rng(seed)
+        self.model, self.task, self.config, self.bounds = model, task, config, bounds
+        self.rng = as_rng(rng)
         self.mpc = GALMPC(
             model,
             task,
             reference_times,
             reference_states,
+            bounds=bounds,
             config=config,
             rng=self.rng,
-            **self.bounds,
         )
 
     @classmethod
@@ -78,17 +69,23 @@ class Controller:
         reference_states: np.ndarray,
         *,
         config: GALMPCConfig,
-        seed: np.random.Generator | int | None = None,
+        rng: np.random.Generator | int | None = None,
     ) -> Controller:
+        """A controller with the plant's bounds."""
         return cls(
             model,
             task,
             reference_times,
             reference_states,
+            bounds=Bounds.of(plant),
             config=config,
-            seed=seed,
-            **plant_bounds(plant),
+            rng=rng,
         )
+
+    @property
+    def reference(self) -> ReferenceTracker:
+        """The reference and the point selected on it (``index``, ``point``)."""
+        return self.mpc.reference
 
     @property
     def reference_times(self) -> np.ndarray:
@@ -97,14 +94,6 @@ class Controller:
     @property
     def reference_states(self) -> np.ndarray:
         return self.mpc.reference_states
-
-    @property
-    def reference_index_(self) -> int:
-        return self.mpc.reference_index_
-
-    @property
-    def reference_state_(self) -> np.ndarray:
-        return self.mpc.reference_state_
 
     def reset(self) -> Controller:
         """Start of an episode."""
@@ -131,7 +120,7 @@ class Controller:
             "kind": "rompla-controller",
             "task": self.task.to_dict(),
             "config": asdict(self.config),
-            "bounds": {k: v.tolist() for k, v in self.bounds.items()},
+            "bounds": self.bounds.to_dict(),
             "rng_state": self.rng.bit_generator.state,
         }
         write_json(directory / "controller.json", meta)
@@ -142,7 +131,7 @@ class Controller:
 
         Raises:
             FileNotFoundError: no controller in ``directory``.
-            ValueError: the files are not a rompla controller's.
+            ValueError: the files are not a rompla controller's of this format.
         """
         directory = Path(directory)
         path = directory / "controller.json"
@@ -150,11 +139,15 @@ class Controller:
             raise FileNotFoundError(f"no controller (controller.json) in {directory}")
         try:
             meta = json.loads(path.read_text())
-            if meta.get("kind") != "rompla-controller" or meta.get("format_version") != 1:
-                raise ValueError("not a rompla controller of format 1")
+            version = meta.get("format_version")
+            if meta.get("kind") != "rompla-controller" or version != CONTROLLER_VERSION:
+                raise ValueError(
+                    f"not a rompla controller of format {CONTROLLER_VERSION} (format {version}; "
+                    "a controller of an older rompla must be learned again)"
+                )
             task = Task.from_dict(meta["task"])
-            config = GALMPCConfig(**_tuples(meta["config"]))
-            bounds = {k: np.array(v, float) for k, v in meta["bounds"].items()}
+            config = GALMPCConfig.from_dict(meta["config"])
+            bounds = Bounds(**meta["bounds"])
         except (json.JSONDecodeError, KeyError, TypeError) as err:
             raise ValueError(f"{path} is not a rompla controller: {err}") from err
         model = LWPRModel.load(directory / "model.npz")
@@ -162,11 +155,7 @@ class Controller:
             times, states = ref["times"], ref["states"]
         rng = np.random.default_rng()
         rng.bit_generator.state = meta["rng_state"]
-        return cls(model, task, times, states, config=config, seed=rng, **bounds)
-
-
-def _tuples(config: dict) -> dict:
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in config.items()}
+        return cls(model, task, times, states, bounds=bounds, config=config, rng=rng)
 
 
 def load_controller(directory: str | os.PathLike) -> Controller:

@@ -14,19 +14,20 @@ standard deviation ``mutation_scale * (upper - lower)``; genes leaving the box a
 into it.  With elitism the best cost of successive generations never increases for a fixed cost.
 
 Model-predictive control warm-starts every control step from the last one: :meth:`reset` with the
-previous (shifted) population and its costs makes the next :meth:`ask` breed from it.
+previous (shifted) candidates and their costs makes the next :meth:`ask` breed from them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 from rompla.utils import as_rng, check_finite
 
-__all__ = ["GeneticOptimizer", "OptimizeResult"]
+__all__ = ["GeneticConfig", "GeneticOptimizer", "OptimizeResult"]
 
 
 class OptimizeResult(NamedTuple):
@@ -45,12 +46,11 @@ class OptimizeResult(NamedTuple):
     evaluations: int
 
 
-class GeneticOptimizer:
-    """Genetic minimiser over the box ``lower <= x <= upper``.
+@dataclass(frozen=True)
+class GeneticConfig:
+    """Hyper-parameters of :class:`GeneticOptimizer`.
 
-    Args:
-        lower, upper: bounds, arrays of the candidates' shape (or broadcastable to ``shape``).
-        shape: candidate shape; default the broadcast shape of ``lower`` and ``upper``.
+    Attributes:
         population: candidates per generation, >= 2.
         elite: best candidates copied unchanged into the next generation, ``0 <= elite <
             population``.
@@ -62,16 +62,64 @@ class GeneticOptimizer:
             width per gene.
         mutation_rate: probability that a gene of a child is mutated.
         mutation_decay: factor applied to the mutation scale after every generation (1: none);
-            restored by :meth:`reset`.
+            restored by :meth:`GeneticOptimizer.reset`.
         tournament: tournament size of parent selection (>= 1; 1 is uniform random choice).
-        max_generations: generations after which :meth:`stop` reports ``"maxiter"``.
-        tolfun: :meth:`stop` reports ``"tolfun"`` when the last generation's finite costs span at
-            most this.
+        max_generations: generations after which :meth:`GeneticOptimizer.stop` reports
+            ``"maxiter"`` (None: never).
+        tolfun: :meth:`GeneticOptimizer.stop` reports ``"tolfun"`` when the last generation's
+            finite costs span at most this.
+
+    Raises:
+        ValueError: bad population, elite, rates, generations or crossover name.
+    """
+
+    population: int = 24
+    elite: int = 2
+    crossover: str = "blend"
+    crossover_rate: float = 0.9
+    blend_alpha: float = 0.3
+    mutation_scale: float = 0.1
+    mutation_rate: float = 0.5
+    mutation_decay: float = 1.0
+    tournament: int = 2
+    max_generations: int | None = None
+    tolfun: float = 1e-12
+
+    def __post_init__(self) -> None:
+        if int(self.population) != self.population or self.population < 2:
+            raise ValueError(f"population must be an integer >= 2, got {self.population!r}")
+        if int(self.elite) != self.elite or not 0 <= self.elite < self.population:
+            raise ValueError(f"elite must be an integer in [0, population), got {self.elite!r}")
+        if self.crossover not in ("blend", "uniform"):
+            raise ValueError(f"crossover must be 'blend' or 'uniform', got {self.crossover!r}")
+        for name in ("crossover_rate", "mutation_rate"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
+        if not self.mutation_scale >= 0 or not self.blend_alpha >= 0:
+            raise ValueError(
+                "need mutation_scale >= 0 and blend_alpha >= 0, got "
+                f"{self.mutation_scale!r}, {self.blend_alpha!r}"
+            )
+        if not 0 < self.mutation_decay <= 1:
+            raise ValueError(f"mutation_decay must be in (0, 1], got {self.mutation_decay!r}")
+        if int(self.tournament) != self.tournament or self.tournament < 1:
+            raise ValueError(f"tournament must be an integer >= 1, got {self.tournament!r}")
+        generations = self.max_generations
+        if generations is not None and (int(generations) != generations or generations < 1):
+            raise ValueError(f"max_generations must be an integer >= 1 or None, got {generations}")
+
+
+class GeneticOptimizer:
+    """Genetic minimiser over the box ``lower <= x <= upper``.
+
+    Args:
+        lower, upper: bounds, arrays of the candidates' shape (or broadcastable to ``shape``).
+        config: hyper-parameters.
+        shape: candidate shape; default the broadcast shape of ``lower`` and ``upper``.
         rng: seed or generator; the optimizer is deterministic for a seed.
 
     Raises:
-        ValueError: bounds not finite, not broadcastable to ``shape`` or not ``lower < upper``;
-            bad population, elite, rates or crossover name.
+        ValueError: bounds not finite, not broadcastable to ``shape`` or not ``lower < upper``.
     """
 
     def __init__(
@@ -79,18 +127,8 @@ class GeneticOptimizer:
         lower: np.ndarray | float,
         upper: np.ndarray | float,
         *,
+        config: GeneticConfig | None = None,
         shape: tuple[int, ...] | None = None,
-        population: int = 24,
-        elite: int = 2,
-        crossover: str = "blend",
-        crossover_rate: float = 0.9,
-        blend_alpha: float = 0.3,
-        mutation_scale: float = 0.1,
-        mutation_rate: float = 0.5,
-        mutation_decay: float = 1.0,
-        tournament: int = 2,
-        max_generations: int | None = None,
-        tolfun: float = 1e-12,
         rng: np.random.Generator | int | None = None,
     ) -> None:
         lo = np.asarray(lower, dtype=float)
@@ -109,34 +147,11 @@ class GeneticOptimizer:
         check_finite(hi, "upper")
         if not np.all(lo < hi):
             raise ValueError("lower must be strictly below upper in every coordinate")
-        if int(population) != population or population < 2:
-            raise ValueError(f"population must be an integer >= 2, got {population!r}")
-        if int(elite) != elite or not 0 <= elite < population:
-            raise ValueError(f"elite must be an integer in [0, population), got {elite!r}")
-        if crossover not in ("blend", "uniform"):
-            raise ValueError(f"crossover must be 'blend' or 'uniform', got {crossover!r}")
-        for name, value in (("crossover_rate", crossover_rate), ("mutation_rate", mutation_rate)):
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
-        if not mutation_scale >= 0 or not blend_alpha >= 0 or not 0 < mutation_decay <= 1:
-            raise ValueError(
-                "need mutation_scale >= 0, blend_alpha >= 0 and 0 < mutation_decay <= 1, got "
-                f"{mutation_scale!r}, {blend_alpha!r}, {mutation_decay!r}"
-            )
-        if int(tournament) != tournament or tournament < 1:
-            raise ValueError(f"tournament must be an integer >= 1, got {tournament!r}")
+        config = GeneticConfig() if config is None else config
+        if not isinstance(config, GeneticConfig):
+            raise ValueError(f"config must be a GeneticConfig, got {type(config).__name__}")
         self.lower, self.upper, self.shape = lo, hi, tuple(shape)
-        self.population = int(population)
-        self.elite = int(elite)
-        self.crossover = crossover
-        self.crossover_rate = float(crossover_rate)
-        self.blend_alpha = float(blend_alpha)
-        self.mutation_scale = float(mutation_scale)
-        self.mutation_rate = float(mutation_rate)
-        self.mutation_decay = float(mutation_decay)
-        self.tournament = int(tournament)
-        self.max_generations = max_generations
-        self.tolfun = float(tolfun)
+        self.config = config
         self._rng = as_rng(rng)
         self.reset()
 
@@ -145,9 +160,9 @@ class GeneticOptimizer:
         self,
         mean: np.ndarray | None = None,
         *,
-        population: np.ndarray | None = None,
-        costs: np.ndarray | None = None,
         spread: float | None = None,
+        candidates: np.ndarray | None = None,
+        costs: np.ndarray | None = None,
     ) -> GeneticOptimizer:
         """Restart the search (counters, best and mutation scale); returns ``self``.
 
@@ -155,15 +170,15 @@ class GeneticOptimizer:
             mean: centre of the first generation, shape ``shape``: it is the first member, the
                 others are Gaussian around it with ``spread`` (default ``mutation_scale``) times
                 the box width.  Default: uniform in the box.
-            population: candidates (k, *shape) for the next :meth:`ask`.  Without ``costs`` they
-                open the first generation (topped up from ``mean`` or uniform samples when
-                ``k < population``); with ``costs`` (k,) they are treated as an already evaluated
-                generation (e.g. the previous control step's, shifted) that the next :meth:`ask`
-                breeds from.
-            costs: the costs of ``population``.
             spread: see ``mean``.
+            candidates: known candidates (k, *shape), clipped into the box.  Without ``costs``
+                they replace the last members of the first generation (e.g. the last action
+                applied); with ``costs`` (k,) they are an already evaluated generation (e.g. the
+                previous control step's, shifted) that the next :meth:`ask` breeds from.
+            costs: the costs of ``candidates``.
         """
-        self._scale = self.mutation_scale
+        cfg = self.config
+        self._scale = cfg.mutation_scale
         self._generations = 0
         self._evaluations = 0
         self._x_best: np.ndarray | None = None
@@ -171,49 +186,37 @@ class GeneticOptimizer:
         self._last_costs: np.ndarray | None = None
         self._parents: np.ndarray | None = None
         self._parent_costs: np.ndarray | None = None
-        self._seeds: list[np.ndarray] = []
-        width = self.upper - self.lower
-        sigma = self.mutation_scale if spread is None else float(spread)
-        if mean is not None:
-            mean = self._check_candidates(np.asarray(mean, float)[None], "mean")[0]
-        if population is not None:
-            population = self._check_candidates(population, "population")
-            if costs is not None:
-                costs = self._check_costs(costs, population.shape[0])
-                self._parents, self._parent_costs = self._clip(population), costs
-                self._initial = None
-                return self
+        if candidates is not None:
+            candidates = self._clip(self._check_candidates(candidates, "candidates"))
         elif costs is not None:
-            raise ValueError("costs given without population")
-        first = [] if population is None else list(self._clip(population))
-        if mean is not None and len(first) < self.population:
-            first.append(self._clip(mean))
-        missing = self.population - len(first)
-        if missing > 0:
-            if mean is not None:
-                noise = self._rng.normal(0.0, 1.0, (missing, *self.shape)) * (sigma * width)
-                extra = self._reflect(mean + noise)
-            else:
-                extra = self._rng.uniform(self.lower, self.upper, (missing, *self.shape))
-            first.extend(extra)
-        self._initial = np.stack(first[: self.population])
-        return self
-
-    def seed_population(self, x: np.ndarray) -> GeneticOptimizer:
-        """Put candidates ``x`` (shape ``shape`` or (k, *shape)) into the next :meth:`ask`.
-
-        They replace the last (non-elite) children; returns ``self``.
-        """
-        x = np.asarray(x, dtype=float)
-        x = self._check_candidates(x[None] if x.shape == self.shape else x, "seed")
-        self._seeds.extend(self._clip(x))
+            raise ValueError("costs given without candidates")
+        if costs is not None:
+            self._parents = candidates
+            self._parent_costs = self._check_costs(costs, candidates.shape[0])
+            self._initial = None
+            return self
+        if candidates is not None and candidates.shape[0] > cfg.population:
+            raise ValueError(
+                f"at most population = {cfg.population} candidates, got {candidates.shape[0]}"
+            )
+        if mean is None:
+            first = self._rng.uniform(self.lower, self.upper, (cfg.population, *self.shape))
+        else:
+            mean = self._check_candidates(np.asarray(mean, float)[None], "mean")[0]
+            sigma = cfg.mutation_scale if spread is None else float(spread)
+            noise = self._rng.normal(0.0, 1.0, (cfg.population - 1, *self.shape))
+            around = self._reflect(mean + noise * (sigma * (self.upper - self.lower)))
+            first = np.concatenate([self._clip(mean)[None], around])
+        if candidates is not None:
+            first[cfg.population - candidates.shape[0] :] = candidates
+        self._initial = first
         return self
 
     @property
     def last_generation(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The last told candidates (k, *shape) and costs (k,), or None before a ``tell``.
 
-        Copies; for warm starts, e.g. ``reset(population=shifted(x), costs=c)``.
+        Copies; for warm starts, e.g. ``reset(candidates=shifted(x), costs=c)``.
         """
         if self._parents is None:
             return None
@@ -227,26 +230,21 @@ class GeneticOptimizer:
     def stop(self) -> dict[str, float]:
         """Termination reasons met, e.g. ``{"maxiter": 50}``; empty while the search goes on."""
         reasons: dict[str, float] = {}
-        if self.max_generations is not None and self._generations >= self.max_generations:
-            reasons["maxiter"] = self.max_generations
+        cfg = self.config
+        if cfg.max_generations is not None and self._generations >= cfg.max_generations:
+            reasons["maxiter"] = cfg.max_generations
         if self._last_costs is not None:
             finite = self._last_costs[np.isfinite(self._last_costs)]
-            if finite.size and finite.max() - finite.min() <= self.tolfun:
-                reasons["tolfun"] = self.tolfun
+            if finite.size and finite.max() - finite.min() <= cfg.tolfun:
+                reasons["tolfun"] = cfg.tolfun
         return reasons
 
     # -- ask / tell ----------------------------------------------------------------------------
     def ask(self) -> np.ndarray:
         """The next generation, shape (population, *shape), inside the bounds."""
         if self._parents is None:
-            children = self._initial.copy()
-        else:
-            children = self._breed(self._parents, self._parent_costs)
-        if self._seeds:
-            seeds = np.stack(self._seeds[: self.population - self.elite])
-            children[self.population - seeds.shape[0] :] = seeds
-            self._seeds = []
-        return children
+            return self._initial.copy()
+        return self._breed(self._parents, self._parent_costs)
 
     def tell(self, population: np.ndarray, costs: np.ndarray) -> GeneticOptimizer:
         """Report the costs (population,) of candidates (population, *shape); returns ``self``.
@@ -262,7 +260,7 @@ class GeneticOptimizer:
         self._last_costs = costs
         self._generations += 1
         self._evaluations += population.shape[0]
-        self._scale *= self.mutation_decay
+        self._scale *= self.config.mutation_decay
         return self
 
     def optimize(
@@ -282,7 +280,7 @@ class GeneticOptimizer:
         Returns:
             ``self``; see :attr:`result`.
         """
-        if generations is None and self.max_generations is None:
+        if generations is None and self.config.max_generations is None:
             raise ValueError("optimize needs generations or max_generations")
         target = None if generations is None else self._generations + int(generations)
         while (target is None or self._generations < target) and not self.stop():
@@ -294,33 +292,34 @@ class GeneticOptimizer:
 
     # -- breeding ------------------------------------------------------------------------------
     def _breed(self, parents: np.ndarray, costs: np.ndarray) -> np.ndarray:
-        rng, n = self._rng, self.population
+        rng, cfg = self._rng, self.config
+        n = cfg.population
         order = np.argsort(costs, kind="stable")
         rank = np.empty(len(costs), int)
         rank[order] = np.arange(len(costs))
         children = np.empty((n, *self.shape))
-        n_elite = min(self.elite, len(costs))
+        n_elite = min(cfg.elite, len(costs))
         children[:n_elite] = parents[order[:n_elite]]
         m = n - n_elite
         if m == 0:
             return children
         ### Selection: tournaments on rank (the lower rank wins)
-        entrants = rng.integers(0, len(costs), (2, m, self.tournament))
+        entrants = rng.integers(0, len(costs), (2, m, cfg.tournament))
         winners = np.take_along_axis(
             entrants, np.argmin(rank[entrants], axis=-1)[..., None], axis=-1
         )[..., 0]
         a, b = parents[winners[0]], parents[winners[1]]
         ### Crossover: blend (BLX-alpha) or uniform, per child with probability crossover_rate
-        if self.crossover == "blend":
+        if cfg.crossover == "blend":
             low, high = np.minimum(a, b), np.maximum(a, b)
-            widen = self.blend_alpha * (high - low)
+            widen = cfg.blend_alpha * (high - low)
             mixed = rng.uniform(low - widen, high + widen)
         else:
             mixed = np.where(rng.random(a.shape) < 0.5, a, b)
-        recombine = (rng.random(m) < self.crossover_rate).reshape((m,) + (1,) * len(self.shape))
+        recombine = (rng.random(m) < cfg.crossover_rate).reshape((m,) + (1,) * len(self.shape))
         kids = np.where(recombine, mixed, a)
         ### Mutation: Gaussian per gene with probability mutation_rate, reflected into the box
-        mutate = rng.random(kids.shape) < self.mutation_rate
+        mutate = rng.random(kids.shape) < cfg.mutation_rate
         noise = rng.normal(0.0, 1.0, kids.shape) * (self._scale * (self.upper - self.lower))
         children[n_elite:] = self._reflect(kids + mutate * noise)
         return children

@@ -252,7 +252,7 @@ class ClosedLoopLearner:
             saved.arrays["reference_times"],
             saved.arrays["reference_states"],
             config=config.mpc,
-            seed=rng,
+            rng=rng,
         )
         learner = cls(
             plant,

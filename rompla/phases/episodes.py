@@ -11,6 +11,7 @@ import numpy as np
 from rompla.control.controller import Controller
 from rompla.plants.base import Plant
 from rompla.tasks.task import Task
+from rompla.utils import as_rng
 
 __all__ = ["EpisodeRecord", "evaluate", "run_episode"]
 
@@ -77,8 +78,9 @@ def run_episode(
     """Run ``controller`` (``reset()``, ``act(state)``) on ``plant`` from ``start``.
 
     Args:
-        controller: e.g. a :class:`GALMPC`; ``reference_index_``/``reference_state_`` are
-            recorded when present.
+        controller: e.g. a :class:`~rompla.control.controller.Controller`; the index and
+            point its ``reference`` (a :class:`~rompla.control.reference.ReferenceTracker`)
+            selected are recorded when it has one.
         plant: the plant (its noise applies).
         task: goal region and metric.
         seconds: episode length; stops early when the state leaves the valid region.
@@ -98,12 +100,14 @@ def run_episode(
     state = plant.reset(task.start if start is None else start)
     if hasattr(controller, "reset"):
         controller.reset()
+    reference = getattr(controller, "reference", None)
+    no_point = np.full(task.state_dim, np.nan)
     states, actions, ref_idx, ref_states = [state], [], [], []
     valid = True
     for _ in range(steps):
         action = controller.act(state)
-        ref_idx.append(getattr(controller, "reference_index_", -1))
-        ref_states.append(getattr(controller, "reference_state_", np.full(task.state_dim, np.nan)))
+        ref_idx.append(-1 if reference is None else reference.index)
+        ref_states.append(no_point if reference is None else reference.point)
         state, valid = plant.step(action)
         states.append(state)
         actions.append(np.asarray(action, float))
@@ -141,7 +145,7 @@ def evaluate(
     episodes: int,
     seconds: float = 10.0,
     start_noise: np.ndarray | None = None,
-    seed: int = 0,
+    rng: np.random.Generator | int | None = 0,
 ) -> dict:
     """Success rate of ``controller`` over noisy episodes, learning nothing.
 
@@ -153,13 +157,13 @@ def evaluate(
         episodes: how many.
         seconds: episode length.
         start_noise: std of a Gaussian perturbation of the start state (nx,), or None.
-        seed: seeds plants and start perturbations.
+        rng: seeds the plants and the start perturbations.
 
     Returns:
         ``success_rate``, ``episodes``, ``mean_tracking_mse``, ``reached_goal_rate`` and
         ``mean_act_ms``.
     """
-    rng = np.random.default_rng(seed)
+    rng = as_rng(rng)
     results, act_s, steps = [], 0.0, 0
     for _ in range(episodes):
         plant = make_plant(int(rng.integers(2**31)))

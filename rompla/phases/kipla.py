@@ -225,7 +225,7 @@ class KiPLA:
 
     def _plan(self) -> PlanResult:
         planner = BlindRRT.for_plant(
-            self.model, self.plan_task, self.plant, config=self.config.planner, rng=self.rng
+            self.model, self.plant, self.plan_task, config=self.config.planner, rng=self.rng
         )
         plans = [planner.plan(self.task.start) for _ in range(self.config.plans_per_iteration)]
         return min(plans, key=self._plan_rank)

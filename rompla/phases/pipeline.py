@@ -278,7 +278,7 @@ def learn(
         reference = make_reference(times, execution.states, task, order=phase2.smoothing_order)
         logger.log_reference(times, execution.states, reference, task=task)
         controller = Controller.for_plant(
-            kipla.model, plant, task, times, reference, config=phase2.mpc, seed=seed
+            kipla.model, plant, task, times, reference, config=phase2.mpc, rng=seed
         )
         learner = ClosedLoopLearner(
             plant,

@@ -96,7 +96,11 @@ _DMC_CARTPOLE = replace(
         stable_episodes=3,
         learning_noise=0.1,
         max_goal_lag=0.5,
-        mpc=replace(_CARTPOLE.phase2.mpc, block_steps=10, horizon_generations=3),
+        mpc=replace(
+            _CARTPOLE.phase2.mpc,
+            block_steps=10,
+            horizon_ga=replace(_CARTPOLE.phase2.mpc.horizon_ga, max_generations=3),
+        ),
     ),
 )
 

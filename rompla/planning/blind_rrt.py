@@ -19,7 +19,7 @@ import numpy as np
 
 from rompla.learning.model import ForwardModel, predict_held
 from rompla.planning.nearest import NearestIndex
-from rompla.plants.base import plant_bounds
+from rompla.plants.base import Bounds, Plant
 from rompla.tasks.task import Task
 from rompla.utils import as_rng, check_finite, wrap_angles
 
@@ -180,8 +180,7 @@ class BlindRRT:
     Args:
         model: the forward model planned with; its ``predict_next`` spans one control period.
         task: start, goal region, metric and sampling box.
-        action_low, action_high: action bounds, shape (nu,).
-        valid_low, valid_high: the valid state region, shape (nx,) (``±inf`` where unbounded).
+        bounds: the action bounds and the valid state region.
         config: options.
         rng: seed or generator; the same seed gives the same plan (within ``max_nodes``).
 
@@ -194,27 +193,14 @@ class BlindRRT:
         model: ForwardModel,
         task: Task,
         *,
-        action_low: np.ndarray,
-        action_high: np.ndarray,
-        valid_low: np.ndarray,
-        valid_high: np.ndarray,
+        bounds: Bounds,
         config: BlindRRTConfig = BlindRRTConfig(),
         rng: np.random.Generator | int | None = None,
     ) -> None:
         nx, nu = int(model.state_dim), int(model.action_dim)
         if task.state_dim != nx:
             raise ValueError(f"task has {task.state_dim} state dimensions, the model {nx}")
-        self.action_low = _bounds(action_low, nu, "action_low")
-        self.action_high = _bounds(action_high, nu, "action_high")
-        check_finite(np.concatenate([self.action_low, self.action_high]), "action bounds")
-        if np.any(self.action_low > self.action_high):
-            raise ValueError("action_low must not exceed action_high")
-        self.valid_low = _bounds(valid_low, nx, "valid_low")
-        self.valid_high = _bounds(valid_high, nx, "valid_high")
-        if np.any(np.isnan(self.valid_low)) or np.any(np.isnan(self.valid_high)):
-            raise ValueError("valid_low and valid_high must not be NaN")
-        if np.any(self.valid_low > self.valid_high):
-            raise ValueError("valid_low must not exceed valid_high")
+        self.bounds = bounds.check(nx, nu)
         if not isinstance(config, BlindRRTConfig):
             raise ValueError(f"config must be a BlindRRTConfig, got {type(config).__name__}")
         self.model = model
@@ -226,14 +212,14 @@ class BlindRRT:
     def for_plant(
         cls,
         model: ForwardModel,
+        plant: Plant,
         task: Task,
-        plant: object,
         *,
         config: BlindRRTConfig = BlindRRTConfig(),
         rng: np.random.Generator | int | None = None,
     ) -> BlindRRT:
-        """A planner with a plant's action bounds and valid region (the plant is not kept)."""
-        return cls(model, task, config=config, rng=rng, **plant_bounds(plant))
+        """A planner with a plant's bounds (the plant is not kept)."""
+        return cls(model, task, bounds=Bounds.of(plant), config=config, rng=rng)
 
     def check_start(self, start: np.ndarray) -> np.ndarray:
         """``start`` as a float state (nx,), angles wrapped; ValueError if bad or invalid."""
@@ -243,15 +229,12 @@ class BlindRRT:
             raise ValueError(f"start must have shape ({nx},), got {start.shape}")
         check_finite(start, "start")
         start = wrap_angles(start, self.model.periodic)
-        if not self._valid(start):
+        if not self.bounds.contains(start):
             raise ValueError(
                 f"start {start.tolist()} is outside the valid region "
-                f"[{self.valid_low.tolist()}, {self.valid_high.tolist()}]"
+                f"[{self.bounds.state_low.tolist()}, {self.bounds.state_high.tolist()}]"
             )
         return start
-
-    def _valid(self, states: np.ndarray) -> np.ndarray:
-        return np.all((states >= self.valid_low) & (states <= self.valid_high), axis=-1)
 
     def plan(
         self, start: np.ndarray | None = None, *, callback: ProgressCallback | None = None
@@ -287,13 +270,6 @@ class BlindRRT:
                 progress = PlannerProgress(search.n, search.best(), time.perf_counter() - t0)
                 callback(iterations, progress)
         return search.result(iterations, time.perf_counter() - t0)
-
-
-def _bounds(value: np.ndarray, n: int, what: str) -> np.ndarray:
-    out = np.asarray(value, dtype=float)
-    if out.shape != (n,):
-        raise ValueError(f"{what} must have shape ({n},), got {out.shape}")
-    return out
 
 
 class _Search:
@@ -377,10 +353,11 @@ class _Search:
         _, nodes = self.index.query(targets)
         holds = cfg.holds
         hold = holds[0] if len(holds) == 1 else int(holds[rng.integers(len(holds))])
-        actions = rng.uniform(planner.action_low, planner.action_high, (n_expand * c, nu))
+        bounds = planner.bounds
+        actions = rng.uniform(bounds.action_low, bounds.action_high, (n_expand * c, nu))
         traj = predict_held(model, np.repeat(self.states[nodes], c, axis=0), actions, hold)
         # A branch counts up to its first invalid state; the goal may be met before that.
-        valid_prefix = np.logical_and.accumulate(planner._valid(traj), axis=0)
+        valid_prefix = np.logical_and.accumulate(planner.bounds.contains(traj), axis=0)
         in_goal = task.is_goal(traj)
         reach = in_goal & valid_prefix
         if np.any(reach):

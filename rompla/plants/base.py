@@ -15,7 +15,7 @@ import numpy as np
 
 from rompla.utils import as_rng, check_finite, wrap_angles
 
-__all__ = ["Plant", "PlantBase", "ProcessNoise", "plant_bounds"]
+__all__ = ["BOUND_NAMES", "Bounds", "Plant", "PlantBase", "ProcessNoise"]
 
 
 @dataclass(frozen=True)
@@ -86,15 +86,71 @@ class Plant(Protocol):
     def is_valid(self, states: np.ndarray) -> np.ndarray: ...
 
 
-def plant_bounds(plant: Plant) -> dict[str, np.ndarray]:
-    """A plant's action bounds and valid region as the keyword arguments planners and controllers
-    take: ``action_low``, ``action_high``, ``valid_low``, ``valid_high``."""
-    return {
-        "action_low": plant.action_low,
-        "action_high": plant.action_high,
-        "valid_low": plant.state_low,
-        "valid_high": plant.state_high,
-    }
+@dataclass(frozen=True, eq=False)
+class Bounds:
+    """What a plant allows, as planners and controllers take it: the action bounds and the valid
+    state region (e.g. the cart-pole's rail).
+
+    Attributes:
+        action_low, action_high: shape (nu,), finite, ``action_low <= action_high``.
+        state_low, state_high: shape (nx,), ``±inf`` where unbounded, ``state_low <= state_high``.
+
+    Raises:
+        ValueError: wrong shapes, non-finite action bounds, NaN or crossed bounds.
+    """
+
+    action_low: np.ndarray
+    action_high: np.ndarray
+    state_low: np.ndarray
+    state_high: np.ndarray
+
+    def __post_init__(self) -> None:
+        for low, high in (("action_low", "action_high"), ("state_low", "state_high")):
+            lo, hi = (np.array(getattr(self, name), dtype=float) for name in (low, high))
+            if lo.ndim != 1 or lo.shape != hi.shape:
+                raise ValueError(
+                    f"{low} and {high} must be vectors of one shape, got {lo.shape}, {hi.shape}"
+                )
+            if np.any(np.isnan(lo)) or np.any(np.isnan(hi)):
+                raise ValueError(f"{low} and {high} must not be NaN")
+            if np.any(lo > hi):
+                raise ValueError(f"{low} must not exceed {high}")
+            object.__setattr__(self, low, lo)
+            object.__setattr__(self, high, hi)
+        check_finite(np.concatenate([self.action_low, self.action_high]), "action bounds")
+
+    @classmethod
+    def of(cls, plant: Plant) -> Bounds:
+        """A plant's bounds."""
+        return cls(plant.action_low, plant.action_high, plant.state_low, plant.state_high)
+
+    @property
+    def state_dim(self) -> int:
+        return self.state_low.size
+
+    @property
+    def action_dim(self) -> int:
+        return self.action_low.size
+
+    def check(self, state_dim: int, action_dim: int) -> Bounds:
+        """``self``; ValueError if its sizes are not ``state_dim`` and ``action_dim``."""
+        if (self.state_dim, self.action_dim) != (state_dim, action_dim):
+            raise ValueError(
+                f"bounds are for {self.state_dim} states and {self.action_dim} actions, expected "
+                f"{state_dim} and {action_dim}"
+            )
+        return self
+
+    def contains(self, states: np.ndarray) -> np.ndarray:
+        """Whether states (..., nx) are in the valid region; shape (...)."""
+        return np.all((states >= self.state_low) & (states <= self.state_high), axis=-1)
+
+    def to_dict(self) -> dict[str, list[float]]:
+        """JSON-ready lists (``inf`` as a float); ``Bounds(**d)`` inverts it."""
+        return {name: getattr(self, name).tolist() for name in BOUND_NAMES}
+
+
+BOUND_NAMES = ("action_low", "action_high", "state_low", "state_high")
 
 
 class PlantBase:
