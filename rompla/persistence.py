@@ -10,14 +10,12 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
-
-if TYPE_CHECKING:  # the models write their files with write_json, so import them lazily
-    from rompla.learning.model import ForwardModel, LWPRModel
 
 __all__ = ["Checkpoint", "load_checkpoint", "save_checkpoint", "write_json"]
 
@@ -31,7 +29,7 @@ class Checkpoint:
     kind: str
     task: str
     step: int
-    model: LWPRModel | None  # None: the run had no learned model to save (yet)
+    model: Any  # what ``load_model`` read; None: the run had no learned model to save (yet)
     arrays: dict[str, np.ndarray]
     rng_state: dict
     payload: dict
@@ -43,7 +41,7 @@ def save_checkpoint(
     kind: str,
     task: str,
     step: int,
-    model: ForwardModel,
+    model: Any,
     arrays: dict[str, np.ndarray],
     rng: np.random.Generator,
     payload: dict,
@@ -53,7 +51,8 @@ def save_checkpoint(
     Args:
         kind: what wrote it (``"kipla"``, ``"phase2"``); checked on load.
         task: the task's name; checked on load.
-        model: saved when it has learned something (a true model has nothing to save).
+        model: saved with its ``save(path)`` when it has learned something (``n_samples_seen``;
+            a true model has nothing to save).
         arrays: named arrays (e.g. the transitions seen so far).
         rng: the generator whose state continues the run.
         payload: JSON-ready data (history, configuration).
@@ -82,8 +81,15 @@ def save_checkpoint(
             old.unlink()
 
 
-def load_checkpoint(directory: str | os.PathLike, *, kind: str, task: str) -> Checkpoint:
-    """Read the checkpoint in ``directory``.
+def load_checkpoint(
+    directory: str | os.PathLike,
+    *,
+    kind: str,
+    task: str,
+    load_model: Callable[[Path], Any],
+) -> Checkpoint:
+    """Read the checkpoint in ``directory``; ``load_model(path)`` reads its model file (e.g.
+    ``LWPRModel.load``), so that this module depends on no model.
 
     Raises:
         FileNotFoundError: no checkpoint there.
@@ -105,11 +111,9 @@ def load_checkpoint(directory: str | os.PathLike, *, kind: str, task: str) -> Ch
         )
     if found_task != task:
         raise ValueError(f"checkpoint is of task {found_task!r}, not {task!r}")
-    from rompla.learning.model import LWPRModel
-
     model = None
     if state["model_file"] is not None:
-        model = LWPRModel.load(directory / state["model_file"])
+        model = load_model(directory / state["model_file"])
     with np.load(directory / state["data_file"]) as f:
         arrays = {name: f[name] for name in f.files}
     return Checkpoint(

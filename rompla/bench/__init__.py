@@ -1,0 +1,2 @@
+"""Benchmarks behind ``rompla bench``: each prints the figures an issue asks for, and
+``--json``."""

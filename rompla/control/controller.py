@@ -10,12 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from rompla.control.galmpc import GALMPC, GALMPCConfig
-from rompla.control.reference import ReferenceTracker
-from rompla.learning.model import ForwardModel, LWPRModel
+from rompla.learning.model import LWPRModel
 from rompla.persistence import write_json
-from rompla.plants.base import Bounds, Plant
+from rompla.plants.base import Bounds
 from rompla.tasks.task import Task
-from rompla.utils import as_rng
 
 __all__ = ["Controller", "load_controller"]
 
@@ -23,86 +21,10 @@ __all__ = ["Controller", "load_controller"]
 CONTROLLER_VERSION = 2
 
 
-class Controller:
-    """The output of RoMPLA: GAL-MPC with its learned model and reference.
-
-    Args:
-        model: the forward model.
-        task: metric and goal.
-        reference_times: (K+1,), s.
-        reference_states: (K+1, nx).
-        bounds: the action bounds and the valid region.
-        config: GAL-MPC options.
-        rng: seeds the GA; a reloaded controller continues from the saved generator state.
-    """
-
-    def __init__(
-        self,
-        model: ForwardModel,
-        task: Task,
-        reference_times: np.ndarray,
-        reference_states: np.ndarray,
-        *,
-        bounds: Bounds,
-        config: GALMPCConfig,
-        rng: np.random.Generator | int | None = None,
-    ) -> None:
-        self.model, self.task, self.config, self.bounds = model, task, config, bounds
-        self.rng = as_rng(rng)
-        self.mpc = GALMPC(
-            model,
-            task,
-            reference_times,
-            reference_states,
-            bounds=bounds,
-            config=config,
-            rng=self.rng,
-        )
-
-    @classmethod
-    def for_plant(
-        cls,
-        model: ForwardModel,
-        plant: Plant,
-        task: Task,
-        reference_times: np.ndarray,
-        reference_states: np.ndarray,
-        *,
-        config: GALMPCConfig,
-        rng: np.random.Generator | int | None = None,
-    ) -> Controller:
-        """A controller with the plant's bounds."""
-        return cls(
-            model,
-            task,
-            reference_times,
-            reference_states,
-            bounds=Bounds.of(plant),
-            config=config,
-            rng=rng,
-        )
-
-    @property
-    def reference(self) -> ReferenceTracker:
-        """The reference and the point selected on it (``index``, ``point``)."""
-        return self.mpc.reference
-
-    @property
-    def reference_times(self) -> np.ndarray:
-        return self.mpc.reference_times
-
-    @property
-    def reference_states(self) -> np.ndarray:
-        return self.mpc.reference_states
-
-    def reset(self) -> Controller:
-        """Start of an episode."""
-        self.mpc.reset()
-        return self
-
-    def act(self, state: np.ndarray) -> np.ndarray:
-        """The action (nu,) for ``state`` (nx,)."""
-        return self.mpc.act(state)
+class Controller(GALMPC):
+    """The output of RoMPLA: a :class:`GALMPC` with its learned model and reference that saves
+    itself (:meth:`save`) and is read back (:meth:`load`) to act identically, its generator's
+    state included."""
 
     def save(self, directory: str | os.PathLike) -> None:
         """Write the controller to ``directory``: ``controller.json``, ``reference.npz`` and the

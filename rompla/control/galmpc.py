@@ -47,7 +47,7 @@ import numpy as np
 
 from rompla.control.genetic import GeneticConfig, GeneticOptimizer
 from rompla.control.reference import ReferenceTracker
-from rompla.learning.model import ForwardModel
+from rompla.learning.model import ForwardModel, TrueModel
 from rompla.plants.base import Bounds, Plant
 from rompla.tasks.task import Task
 from rompla.utils import as_rng, check_finite
@@ -216,6 +216,7 @@ class GALMPC:
 
     Attributes:
         reference: the :class:`ReferenceTracker` (``index``, ``point``: the selected one).
+        rng: the GA's generator (its state continues a checkpointed controller).
         cost: the :class:`TrackingCost`.
         target_state: the state the first predicted step is compared with, (nx,).
         last_cost: the best cost found in the last :meth:`act`.
@@ -267,7 +268,7 @@ class GALMPC:
         self.cost = TrackingCost(
             task, bounds, weights=weights, d=d, K=cfg.K, rail_penalty=cfg.rail_penalty
         )
-        self._rng = as_rng(rng)
+        self.rng = as_rng(rng)
         self.reset()
 
     @classmethod
@@ -289,8 +290,6 @@ class GALMPC:
         reference at the goal).
         """
         if model is None:
-            from rompla.learning.model import TrueModel
-
             model = TrueModel.of_plant(plant)
         if reference_states is None:
             reference_states = np.asarray(task.goal, float)[None]
@@ -365,7 +364,7 @@ class GALMPC:
     def _optimizer(self, ga: GeneticConfig, shape: tuple[int, ...]) -> GeneticOptimizer:
         low = np.broadcast_to(self.bounds.action_low, shape)
         high = np.broadcast_to(self.bounds.action_high, shape)
-        return GeneticOptimizer(low, high, config=ga, rng=self._rng)
+        return GeneticOptimizer(low, high, config=ga, rng=self.rng)
 
     # -- one-step mode -----------------------------------------------------------------------
     def _act_one_step(self, state: np.ndarray, target: np.ndarray) -> np.ndarray:

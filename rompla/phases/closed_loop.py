@@ -20,7 +20,7 @@ import numpy as np
 from rompla.control.controller import Controller
 from rompla.control.galmpc import GALMPCConfig
 from rompla.learning.data import TransitionBuffer, learn_from_run
-from rompla.learning.model import ForwardModel, model_size
+from rompla.learning.model import ForwardModel, LWPRModel, model_size
 from rompla.persistence import load_checkpoint, save_checkpoint
 from rompla.phases.episodes import EpisodeRecord, run_episode
 from rompla.plants.base import Plant, ProcessNoise
@@ -240,7 +240,7 @@ class ClosedLoopLearner:
             FileNotFoundError: no checkpoint there.
             ValueError: a checkpoint of another kind or task, or one without a model.
         """
-        saved = load_checkpoint(directory, kind="phase2", task=task.name)
+        saved = load_checkpoint(directory, kind="phase2", task=task.name, load_model=LWPRModel.load)
         if saved.model is None:
             raise ValueError(f"the phase-2 checkpoint in {directory} holds no model")
         rng = np.random.default_rng()

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from rompla.learning.data import TransitionBuffer, learn_from_run
-from rompla.learning.model import ForwardModel, model_size
+from rompla.learning.model import ForwardModel, LWPRModel, model_size
 from rompla.persistence import load_checkpoint, save_checkpoint
 from rompla.planning.blind_rrt import BlindRRT, BlindRRTConfig, PlanResult
 from rompla.plants.base import Plant
@@ -348,7 +348,7 @@ class KiPLA:
             FileNotFoundError: no checkpoint in ``directory``.
             ValueError: the checkpoint is of another task or format.
         """
-        saved = load_checkpoint(directory, kind="kipla", task=task.name)
+        saved = load_checkpoint(directory, kind="kipla", task=task.name, load_model=LWPRModel.load)
         kipla = cls(
             plant,
             task,

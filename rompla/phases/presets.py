@@ -40,9 +40,8 @@ _CARTPOLE = Preset(
         max_iterations=150,
         match_tolerance=0.15,
         replay_passes=2,
-        # Of five plans the one through where the model is surest is executed.  Median real
-        # interaction over seeds 0-9 / 10-19: one plan 56.4 / 51.8 s, the shortest of five
-        # 34.7 / 36.4 s, the most confident of five 27.7 / 28.5 s (of three: 34.7 s on 0-9).
+        # Of five plans the one through where the model is surest is executed: it runs where
+        # the model has data, so it is the likeliest to execute as planned.
         plans_per_iteration=5,
         plan_selection="confident",
         # Goal-biased selection aims at a random point of the goal box, not its centre, and
@@ -60,7 +59,8 @@ _CARTPOLE = Preset(
     # 0.5 mN friction, on its speed), and positions are integrals of velocities.
     structure=ModelStructure(inputs=(0, 1), kinematic=((0, 1), (3, 2))),
     phase2=Phase2Config(
-        # Five stable successes in a row: three were once lucky (20 % at 1 N afterwards).
+        # Five stable successes in a row: fewer can pass by luck with a controller that then
+        # fails under noise.
         max_episodes=25,
         episode_seconds=10.0,
         stable_episodes=5,
@@ -74,8 +74,8 @@ _CARTPOLE = Preset(
 # (x, theta, x_dot, theta_dot), actions in [-1, 1] x 10 N), and what its benchmark rewards.
 _DMC_CARTPOLE = replace(
     _CARTPOLE,
-    # One plan per iteration: the suite scores below were measured so (with the shortest of
-    # two, the early models could not track their faster swing-ups: 799 and 790 on seeds 0-1).
+    # One plan per iteration: with several, phase 1 picks faster swing-ups than the early
+    # models can track in phase 2.
     kipla=replace(
         _CARTPOLE.kipla,
         plans_per_iteration=1,
@@ -84,12 +84,9 @@ _DMC_CARTPOLE = replace(
     ),
     structure=ModelStructure(inputs=(1, 3), kinematic=((0, 2), (1, 3))),
     # Episodes of 5 s (a swing-up and 3 s of balancing) and three stable successes: the suite's
-    # benchmark counts environment steps.  The GA runs three generations a step: with one, the
-    # controller often fell short of the top and swung once more (the same model scored 813
-    # over three suite episodes, 852 with two generations, 864 with three); such an episode
-    # ends balanced but late, so it counts as a failure (max_goal_lag).  Seeds 0-3: suite
-    # return 858 / 833 / 774 / 768 after 8.6k / 8.1k / 7.3k / 13.2k env steps; the two low ones
-    # track their phase-1 swing-ups closely, which are 1 s slower.
+    # benchmark counts environment steps.  The GA runs three generations a step: with fewer the
+    # controller often falls short of the top and swings once more, an episode that ends
+    # balanced but late and so counts as a failure (max_goal_lag).
     phase2=replace(
         _CARTPOLE.phase2,
         episode_seconds=5.0,
@@ -115,7 +112,7 @@ PRESETS: dict[str, Preset] = {
             replay_passes=1,
             planner=BlindRRTConfig(n_candidates=10, hold_steps=10, max_nodes=1000, goal_bias=0.05),
         ),
-        # The flag needs no holding; an episode lasts the task's horizon.
+        # The flag needs no holding; an episode is long enough for the car to pump up to it.
         phase2=Phase2Config(
             max_episodes=10,
             episode_seconds=200.0,

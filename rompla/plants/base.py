@@ -41,10 +41,6 @@ class ProcessNoise:
         if not np.all(np.isfinite(std)) or np.any(std < 0):
             raise ValueError(f"state_std must be finite and >= 0, got {self.state_std!r}")
 
-    @property
-    def is_zero(self) -> bool:
-        return self.force_std == 0 and not np.any(np.asarray(self.state_std))
-
 
 @runtime_checkable
 class Plant(Protocol):

@@ -99,7 +99,7 @@ def make(
     Args:
         name: one of :data:`TASKS` (``"cartpole-swingup"``, ``"mountain-car"``), or a dm_control
             suite task ``"dmc:<domain>-<task>"`` whose goal rompla knows
-            (:data:`rompla.dmc.SUITE_GOALS`; others: :func:`rompla.dmc.make_suite`).
+            (:data:`rompla.plants.dmc.SUITE_GOALS`; others: :func:`rompla.plants.dmc.make_suite`).
         noise: process noise for the plant (off by default).
         rng: seed or generator of the plant's noise.
 
