@@ -44,7 +44,7 @@ def _mc_reference_controller(seed=0):
     return (
         plant,
         task,
-        Controller.for_plant(model, plant, task, times, reference, config=config, seed=seed),
+        Controller.for_plant(model, plant, task, times, reference, config=config, rng=seed),
     )
 
 
@@ -157,8 +157,8 @@ def test_a_late_goal_is_no_success_under_a_lag_bound(mountain_car_run):
             learned.reference_times[:half],
             learned.reference_states[:half],
             config=learned.config,
-            seed=0,
-            **learned.bounds,
+            rng=0,
+            bounds=learned.bounds,
         )
         config = Phase2Config(max_episodes=1, episode_seconds=200.0, max_goal_lag=lag)
         learner = ClosedLoopLearner(plant, task, controller, config=config, rng=0)
@@ -197,18 +197,71 @@ def test_solved_needs_stable_successes():
     assert not learner.solved
 
 
-def test_evaluate_counts_successes(mountain_car_run):
-    out, _ = mountain_car_run
-    controller = load_controller(out)
+class _PushRight:
+    """A controller that always pushes the car to the right."""
+
+    def act(self, state):
+        return np.array([1.0])
+
+
+def _car_of_seed(seed):
+    """A mountain car whose episode under :class:`_PushRight` is decided by ``seed % 3``.
+
+    0: the push drives it left (``power < 0``) into the wall: it never reaches the flag.
+    1: a strong motor climbs straight to the flag and stays at the road's end: a success.
+    2: the same, but the valid region ends at 0.55 m, past the flag: it reaches the flag, then
+       leaves the valid region and the episode ends early: reached, yet no success.
+    """
+    power = -0.01 if seed % 3 == 0 else 0.01
+    plant = rompla.MountainCarPlant(rompla.MountainCarParams(power=power))
+    plant.state_high = np.array([0.55 if seed % 3 == 2 else 0.6, plant.state_high[1]])
+    return plant
+
+
+def test_evaluate_counts_successes():
+    """Oracle: each episode's outcome follows from the seed evaluate hands to ``make_plant``."""
     _, task = rompla.make("mountain-car")
+    seeds = []
 
     def make_plant(seed):
+        seeds.append(seed)
+        return _car_of_seed(seed)
+
+    result = evaluate(
+        _PushRight(), make_plant, task, episodes=12, seconds=60.0, start_noise=[0.05, 0.0]
+    )
+    outcome = np.array(seeds) % 3
+    assert len(set(seeds)) == 12, "one fresh plant per episode"
+    assert set(outcome) == {0, 1, 2}, "the draw should exercise every outcome"
+    assert result["episodes"] == 12
+    assert result["success_rate"] == pytest.approx(np.mean(outcome == 1), abs=1e-12)
+    assert result["reached_goal_rate"] == pytest.approx(np.mean(outcome != 0), abs=1e-12)
+    assert np.isnan(result["mean_tracking_mse"])  # a controller without a reference
+
+
+def test_evaluate_equals_the_mean_of_its_episodes(mountain_car_run):
+    """Oracle: the learned controller's episodes run one by one on the plants of the same seeds,
+    from a copy of the controller (its generator state included)."""
+    out, _ = mountain_car_run
+    controller = load_controller(out)
+    twin = copy.deepcopy(controller)
+    _, task = rompla.make("mountain-car")
+    seeds = []
+
+    def noisy_car(seed):
         return rompla.make("mountain-car", noise=ProcessNoise(force_std=0.05), rng=seed)[0]
 
-    result = evaluate(controller, make_plant, task, episodes=3, seconds=200.0, seed=1)
-    assert result["episodes"] == 3
-    assert result["success_rate"] in (0.0, 1 / 3, 2 / 3, 1.0)
-    assert result["success_rate"] <= result["reached_goal_rate"]
+    def make_plant(seed):
+        seeds.append(seed)
+        return noisy_car(seed)
+
+    result = evaluate(controller, make_plant, task, episodes=2, seconds=200.0)
+    records = [rompla.run_episode(twin, noisy_car(s), task, seconds=200.0) for s in seeds]
+    mse = np.array([r.tracking_mse for r in records])
+    assert result["episodes"] == 2 and len(seeds) == 2 and np.all(np.isfinite(mse))
+    assert result["success_rate"] == pytest.approx(np.mean([r.success for r in records]))
+    assert result["reached_goal_rate"] == pytest.approx(np.mean([r.reached_goal for r in records]))
+    assert result["mean_tracking_mse"] == pytest.approx(mse.mean(), rel=1e-12)
 
 
 def test_bad_phase2_config():

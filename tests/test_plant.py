@@ -36,9 +36,95 @@ def arm(tmp_path):
     return MujocoPlant(path, frame_skip=2)
 
 
-def test_plants_satisfy_the_protocol(cartpole, mountain_car, arm):
-    for plant in (cartpole[0], mountain_car[0], arm):
-        assert isinstance(plant, Plant)
+def _random_valid_states(plant, rng, n):
+    """States drawn uniformly in the valid region, unbounded dimensions within +-3."""
+    low = np.where(np.isfinite(plant.state_low), plant.state_low, -3.0)
+    high = np.where(np.isfinite(plant.state_high), plant.state_high, 3.0)
+    states = rng.uniform(low, high, (n, plant.state_dim))
+    return plant.wrap(states)
+
+
+def _assert_wrapped(plant, states):
+    angles = np.asarray(states)[..., plant.periodic]
+    assert np.all((angles >= -np.pi) & (angles < np.pi)), angles
+
+
+@pytest.mark.parametrize(
+    ("name", "escape", "push", "leaves"),
+    [
+        pytest.param("cartpole", [0.0, 0.0, 2.0, 2.35], [10.0], True, id="cartpole"),
+        pytest.param("mountain_car", [0.59, 0.07], [1.0], False, id="mountain_car"),
+        pytest.param("arm", [0.0, 1.9, 0.0, 20.0], [0.0, 1.0], True, id="arm"),
+    ],
+)
+def test_plants_satisfy_the_protocol(name, escape, push, leaves, request, rng):
+    fixture = request.getfixturevalue(name)
+    plant = fixture if name == "arm" else fixture[0]
+    assert isinstance(plant, Plant)
+    nx, nu = plant.state_dim, plant.action_dim
+    # names, shapes and bounds
+    assert nx == len(plant.state_names) >= 1 and nu == len(plant.action_names) >= 1
+    assert all(isinstance(n, str) for n in plant.state_names + plant.action_names)
+    assert plant.periodic.shape == (nx,) and plant.periodic.dtype == bool
+    for bound in (plant.state_low, plant.state_high):
+        assert bound.shape == (nx,) and not np.any(np.isnan(bound))
+    assert np.all(plant.state_low < plant.state_high)
+    for bound in (plant.action_low, plant.action_high):
+        assert bound.shape == (nu,) and np.all(np.isfinite(bound))
+    assert np.all(plant.action_low < plant.action_high)
+    assert np.isfinite(plant.dt) and plant.dt > 0
+
+    # reset(state) returns that state, its angles wrapped, and makes it the plant's state
+    starts = _random_valid_states(plant, rng, 6)
+    for start in starts:
+        shifted = start + 2 * np.pi * plant.periodic  # one turn further: the same state
+        state = plant.reset(shifted)
+        assert state.shape == (nx,)
+        np.testing.assert_allclose(state, start, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(plant.state, state)
+
+    # step returns the next state (nx,), wrapped, and whether it is valid; from ``escape`` the
+    # push leaves the valid region (the rail's end, the elbow's soft limit) or, for the mountain
+    # car whose road ends in a wall, cannot
+    flags = []
+    for start, pushes in (
+        (starts[0], rng.uniform(plant.action_low, plant.action_high, (20, nu))),
+        (np.asarray(escape, float), np.tile(push, (20, 1))),
+    ):
+        plant.reset(start)
+        for action in pushes:
+            state, valid = plant.step(action)
+            assert state.shape == (nx,) and isinstance(valid, bool)
+            _assert_wrapped(plant, state)
+            np.testing.assert_array_equal(plant.state, state)
+            assert valid == bool(plant.is_valid(state))
+            flags.append(valid)
+    assert (not all(flags[20:])) == leaves
+
+    # rollout: (N, T+1, nx) trajectories from the starts, validity (N, T+1) that never returns
+    actions = rng.uniform(plant.action_low, plant.action_high, (len(starts), 15, nu))
+    trajectories, valid = plant.rollout(starts, actions)
+    assert trajectories.shape == (len(starts), 16, nx) and valid.shape == (len(starts), 16)
+    assert valid.dtype == bool
+    np.testing.assert_allclose(trajectories[:, 0], starts, rtol=0, atol=1e-12)
+    _assert_wrapped(plant, trajectories)
+    inside = np.all((trajectories >= plant.state_low) & (trajectories <= plant.state_high), axis=-1)
+    np.testing.assert_array_equal(valid, np.logical_and.accumulate(inside, axis=1))
+
+    # is_valid is membership of [state_low, state_high], batched over leading dimensions
+    np.testing.assert_array_equal(plant.is_valid(starts), np.ones(len(starts), bool))
+    assert plant.is_valid(starts.reshape(2, 3, nx)).shape == (2, 3)
+    for i in range(nx):
+        for bound, outward in ((plant.state_low, -1.0), (plant.state_high, 1.0)):
+            probe = starts[0].copy()
+            if np.isfinite(bound[i]):
+                probe[i] = bound[i]
+                assert plant.is_valid(probe), (i, "edge")
+                probe[i] = bound[i] + outward * 1e-6
+                assert not plant.is_valid(probe), (i, "outside")
+            else:
+                probe[i] = outward * 1e9
+                assert plant.is_valid(probe), (i, "unbounded")
 
 
 def test_any_mjcf_model_reads_names_limits_and_period(arm):

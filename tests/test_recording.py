@@ -1,5 +1,6 @@
 """Rerun recordings and PNG figures of a short learning run."""
 
+import inspect
 import json
 import shutil
 import subprocess
@@ -12,7 +13,8 @@ from rerun.chunk import RrdReader
 
 from rompla.cli import main
 from rompla.viz import NullLogger
-from rompla.viz.logger import split_at_wraps
+from rompla.viz.logger import Logger, split_at_wraps
+from rompla.viz.rerun_logger import RerunLogger
 
 
 @pytest.fixture(scope="module")
@@ -85,11 +87,50 @@ def test_split_at_wraps():
     assert len(split_at_wraps(points, np.array([False, False]))) == 1
 
 
-def test_null_logger_accepts_everything():
+def _protocol_methods() -> dict:
+    """The methods of the :class:`Logger` protocol, by name."""
+    return {
+        name: member
+        for name, member in vars(Logger).items()
+        if inspect.isfunction(member) and not name.startswith("_")
+    }
+
+
+def _arguments(signature: inspect.Signature) -> tuple[list, dict]:
+    """Distinct placeholder arguments for every parameter (but ``self``) of a protocol method."""
+    args, kwargs = [], {}
+    for param in list(signature.parameters.values())[1:]:
+        if param.kind is param.KEYWORD_ONLY:
+            kwargs[param.name] = object()
+        else:
+            args.append(object())
+    return args, kwargs
+
+
+@pytest.mark.parametrize("logger_class", [NullLogger, RerunLogger])
+def test_loggers_implement_the_protocol(logger_class):
+    methods = _protocol_methods()
+    assert set(methods) == {
+        "log_run",
+        "log_cartpole",
+        "log_kipla_iteration",
+        "log_reference",
+        "log_phase2_episode",
+        "close",
+    }
+    for name, method in methods.items():
+        implementation = getattr(logger_class, name, None)
+        assert callable(implementation), f"{logger_class.__name__} lacks {name}"
+        args, kwargs = _arguments(inspect.signature(method))
+        # raises TypeError if a call the protocol allows is refused
+        inspect.signature(implementation).bind(None, *args, **kwargs)
+
+
+def test_null_logger_accepts_everything_and_writes_nothing(tmp_path, monkeypatch, capfd):
+    monkeypatch.chdir(tmp_path)
     logger = NullLogger()
-    logger.log_run(
-        "x", np.zeros(2), np.zeros((2, 1)), np.zeros((1, 1)), state_names=["a"], action_names=["u"]
-    )
-    logger.log_kipla_iteration(None, None, None, task=None, dt=1.0)
-    logger.log_phase2_episode(None, None, task=None)
-    logger.close()
+    for name, method in _protocol_methods().items():
+        args, kwargs = _arguments(inspect.signature(method))
+        assert getattr(logger, name)(*args, **kwargs) is None, name
+    assert list(tmp_path.iterdir()) == []
+    assert capfd.readouterr() == ("", "")

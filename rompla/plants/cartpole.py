@@ -1,4 +1,5 @@
-"""The cart-pole's equations of motion (paper eqs. 5-6), as a reference and a "true model".
+"""The cart-pole: its equations of motion (paper eqs. 5-6), as a reference and a "true model",
+and the MJCF cart-pole plant with the paper's state order.
 
 State order is the paper's, ``(theta, theta_dot, x_dot, x)``, with ``theta = 0`` upright and a
 positive ``theta`` leaning the pole towards ``+x``.  The parameters are read from the MJCF model, so
@@ -135,10 +136,6 @@ class CartPoleEquations:
                 params.pole_friction,
             ]
         )
-
-    def rate(self, states: np.ndarray, forces: np.ndarray) -> np.ndarray:
-        """Eqs. 5-6; shapes as :func:`cartpole_rate`."""
-        return cartpole_rate(states, forces, self.params)
 
     def next_state(self, states: np.ndarray, forces: np.ndarray) -> np.ndarray:
         """States one control period later under constant ``forces``; shape (..., 4).
