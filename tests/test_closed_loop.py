@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import rompla
+from rompla.cli import main
 from rompla.control.controller import Controller, load_controller
 from rompla.control.galmpc import GALMPCConfig
 from rompla.control.smoothing import make_reference
@@ -301,3 +302,21 @@ def test_presets_cover_task_families():
     assert preset("unknown-task").structure is None
     _, task = rompla.make("cartpole-swingup-right")
     assert task.goal[3] == 1.0 and task.start[3] == 2.0
+
+
+def test_phase1_alone_then_resume_goes_on_to_phase2(mountain_car_run, tmp_path):
+    """``learn --phase 1`` then ``learn --resume``: phase 2 starts from the checkpointed phase 1
+    (no crash on its missing in-memory execution) and the run ends as an uninterrupted one."""
+    whole, _ = mountain_car_run
+    out = str(tmp_path / "run")
+    assert main(
+        ["learn", "mountain-car", "--seed", "0", "--out", out, "--phase", "1", "--quiet"]
+    ) in (0, 3)
+    assert not (tmp_path / "run" / "phase2").exists()
+    status = main(["learn", "mountain-car", "--seed", "0", "--out", out, "--resume", "--quiet"])
+    resumed = json.loads((tmp_path / "run" / "summary.json").read_text())
+    uninterrupted = json.loads((whole / "summary.json").read_text())
+    assert status == (0 if uninterrupted["success"] else 3)
+    for key in ("success", "phase1_iterations", "phase2_episodes", "real_interaction_s"):
+        assert resumed[key] == uninterrupted[key], key
+    assert resumed["phase2_episodes"] > 0

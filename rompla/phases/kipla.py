@@ -316,16 +316,25 @@ class KiPLA:
 
     # -- checkpoints --------------------------------------------------------------------------
     def save_checkpoint(self, directory: str | os.PathLike) -> None:
-        """Save model, data, history and RNG after the last completed iteration."""
+        """Save model, data, history, RNG and the last execution (phase 2 starts from it) after
+        the last completed iteration."""
+        arrays = self.data.arrays()
+        payload: dict = {"history": [asdict(r) for r in self.history]}
+        if self.last_execution is not None:
+            arrays |= {
+                "last_states": self.last_execution.states,
+                "last_actions": self.last_execution.actions,
+            }
+            payload["last_valid"] = self.last_execution.valid
         save_checkpoint(
             directory,
             kind="kipla",
             task=self.task.name,
             step=len(self.history),
             model=self.model,
-            arrays=self.data.arrays(),
+            arrays=arrays,
             rng=self.rng,
-            payload={"history": [asdict(r) for r in self.history]},
+            payload=payload,
         )
 
     @classmethod
@@ -361,6 +370,12 @@ class KiPLA:
         kipla.rng.bit_generator.state = saved.rng_state
         kipla.data = TransitionBuffer.from_arrays(saved.arrays)
         kipla.history = [IterationRecord(**r) for r in saved.payload["history"]]
+        if "last_states" in saved.arrays:
+            kipla.last_execution = Execution(
+                saved.arrays["last_states"],
+                saved.arrays["last_actions"],
+                bool(saved.payload["last_valid"]),
+            )
         return kipla
 
 

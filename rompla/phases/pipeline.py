@@ -136,8 +136,10 @@ def learn_phase1(
         write_json(Path(out_dir) / "phase1.json", kipla.summary())
     if kipla.last_execution is not None:
         log_execution(logger, plant, kipla.last_execution.states, kipla.last_execution.actions)
-        if out_dir is not None:
-            save_last_plan(Path(out_dir) / "phase1_last.npz", kipla)
+    # A resumed, already finished phase 1 has its last execution but not its tree: the file of
+    # the run that planned it stays.
+    if out_dir is not None and kipla.last_plan is not None:
+        save_last_plan(Path(out_dir) / "phase1_last.npz", kipla)
     return kipla
 
 
@@ -274,6 +276,11 @@ def learn(
             bar.update(len(learner.history))
     else:
         execution = kipla.last_execution
+        if execution is None:
+            raise ValueError(
+                f"phase 1 in {out_dir} is solved, but its checkpoint holds no execution to start "
+                "phase 2 from (it was written by an older rompla): learn phase 1 again"
+            )
         times = plant.dt * np.arange(len(execution.states))
         reference = make_reference(times, execution.states, task, order=phase2.smoothing_order)
         logger.log_reference(times, execution.states, reference, task=task)
