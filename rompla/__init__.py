@@ -25,7 +25,7 @@ from rompla.plants.gymnasium_env import GymnasiumPlant
 from rompla.plants.mountain_car import MountainCarParams, MountainCarPlant
 from rompla.plants.mujoco_plant import MujocoPlant, StateVariable, model_path
 from rompla.tasks.registry import TASKS, make
-from rompla.tasks.task import Task
+from rompla.tasks.task import Hold, Task
 
 __version__ = "0.1.0"
 
@@ -44,6 +44,7 @@ __all__ = [
     "GALMPCConfig",
     "GeneticOptimizer",
     "GymnasiumPlant",
+    "Hold",
     "KiPLA",
     "KiPLAConfig",
     "LWPRModel",

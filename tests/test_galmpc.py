@@ -12,6 +12,7 @@ from rompla.control.genetic import GeneticConfig
 from rompla.learning.model import TrueModel
 from rompla.phases.episodes import run_episode
 from rompla.plants.base import Bounds
+from rompla.tasks.task import Hold
 
 
 class PointModel:
@@ -256,23 +257,55 @@ def test_run_episode_stops_at_the_rail():
     assert np.isnan(record.tracking_mse) and not record.reached_goal
 
 
-def test_run_episode_hold_box():
+def test_run_episode_holds_the_task_s_hold():
     plant, task = rompla.make("cartpole-swingup")
     upright = [0.0, 0.0, 0.0, 0.0]
     # no control: the pole falls from upright (slowly), leaving |theta| < 0.3
     record = run_episode(Push(0.0), plant, task, seconds=3.0, start=[0.01, 0, 0, 0])
     assert record.reached_goal and record.goal_time == 0.0
     assert not record.balanced and not record.success
-    loose = run_episode(
-        Push(0.0),
-        plant,
-        task,
-        seconds=3.0,
-        start=[0.01, 0, 0, 0],
-        hold_box=lambda s: np.ones(len(s), bool),
-    )
-    assert loose.balanced and loose.success
+    fall = np.argmax(np.abs(record.states[:, 0]) >= 1.5 * task.tolerance[0]) * plant.dt
+    short = replace(task, hold=Hold(("theta",), seconds=fall - 0.1))
+    loose = run_episode(Push(0.0), plant, short, seconds=3.0, start=[0.01, 0, 0, 0])
+    assert loose.balanced and loose.success  # it fell after the hold's time
+    late = replace(task, hold=Hold(("theta",), seconds=fall + 0.1))
+    assert not run_episode(Push(0.0), plant, late, seconds=3.0, start=[0.01, 0, 0, 0]).balanced
+    free = replace(task, hold=Hold(()))
+    assert run_episode(Push(0.0), plant, free, seconds=3.0, start=[0.01, 0, 0, 0]).success
     assert run_episode(Push(0.0), plant, task, seconds=0.1, start=upright).success
+
+
+def test_hold_is_by_name_whatever_the_state_order():
+    """The cart-pole with the cart first: the pole (second) must stay up, not the cart."""
+    order = [("x", "slider", "pos"), ("theta", "hinge", "pos")]
+    order += [("x_dot", "slider", "vel"), ("theta_dot", "hinge", "vel")]
+    plant = rompla.MujocoPlant(
+        rompla.model_path("cartpole.xml"), state=[rompla.StateVariable(*v) for v in order]
+    )
+    task = Task(
+        name="cart-first",
+        state_names=plant.state_names,
+        start=[0.0, 0.01, 0.0, 0.0],
+        goal=np.zeros(4),
+        tolerance=[0.2, 0.2, 1.0, 1.0],
+        weights=np.ones(4),
+        sample_low=-np.ones(4),
+        sample_high=np.ones(4),
+        periodic=plant.periodic,
+    )
+    assert task.hold.names == ("theta",)  # the default: the angles
+    falls = run_episode(Push(0.0), plant, task, seconds=3.0)
+    assert falls.reached_goal and np.all(np.abs(falls.states[:, 0]) < 0.3)  # the cart stays put
+    assert not falls.balanced and not falls.success  # ... but the pole falls
+    # the oracle: |theta - 0| < 1.5 * 0.2 decides, the cart's position and speeds do not
+    states = np.array([[5.0, 0.29, 9.0, 9.0], [0.0, 0.31, 0.0, 0.0], [0.0, -0.29, 0.0, 0.0]])
+    np.testing.assert_array_equal(task.holds(states), [True, False, True])
+    car = rompla.make("mountain-car")[1]
+    assert car.hold.names == () and car.holds(np.zeros((3, 2))).all()
+    with pytest.raises(ValueError, match="not state names"):
+        replace(task, hold=Hold(("pole",)))
+    with pytest.raises(ValueError, match="scale"):
+        Hold(("theta",), scale=0.0)
 
 
 def test_bad_inputs():

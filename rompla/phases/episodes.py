@@ -29,8 +29,8 @@ class EpisodeRecord:
         tracking_mse: mean over steps of the squared task-weighted, angle-wrapped distance
             between the state and its selected reference (the paper's Fig. 15).
         reached_goal: the state entered the goal region.
-        balanced: from its first entry into the goal region to the end, the state stayed in the
-            hold region.
+        balanced: from its first entry into the goal region, for ``task.hold.seconds`` (or to
+            the end), the held dimensions stayed near the goal (:meth:`Task.holds`).
         valid: the episode never left the valid region (the rail).
         success: ``reached_goal and balanced and valid`` over the full duration.
         goal_time: time of the first entry into the goal region (NaN if never), s.
@@ -49,23 +49,6 @@ class EpisodeRecord:
     goal_time: float = field(default=np.nan)
 
 
-def _hold_function(
-    task: Task, hold_box: np.ndarray | Callable[[np.ndarray], np.ndarray] | None
-) -> Callable[[np.ndarray], np.ndarray]:
-    if callable(hold_box):
-        return hold_box
-    if hold_box is None:
-        half = np.full(task.state_dim, np.inf)
-        half[0] = 1.5 * task.tolerance[0]
-    else:
-        half = np.broadcast_to(np.asarray(hold_box, float), (task.state_dim,))
-
-    def hold(states: np.ndarray) -> np.ndarray:
-        return np.all(np.abs(task.difference(states, task.goal)) < half, axis=-1)
-
-    return hold
-
-
 def run_episode(
     controller: object,
     plant: object,
@@ -73,7 +56,6 @@ def run_episode(
     *,
     seconds: float = 10.0,
     start: np.ndarray | None = None,
-    hold_box: np.ndarray | Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> EpisodeRecord:
     """Run ``controller`` (``reset()``, ``act(state)``) on ``plant`` from ``start``.
 
@@ -82,20 +64,16 @@ def run_episode(
             point its ``reference`` (a :class:`~rompla.control.reference.ReferenceTracker`)
             selected are recorded when it has one.
         plant: the plant (its noise applies).
-        task: goal region and metric.
+        task: goal region, metric, and what must hold after the goal is reached
+            (:attr:`~rompla.tasks.task.Task.hold`).
         seconds: episode length; stops early when the state leaves the valid region.
         start: start state (default ``task.start``).
-        hold_box: what "balanced" means after reaching the goal: half-widths (nx,) around the
-            goal (``inf`` for free dimensions), or a function ``states (N, nx) -> bool (N,)``.
-            Default: within 1.5x the goal tolerance on the first (angle) dimension, i.e.
-            ``|theta| < 0.3 rad`` for the cart-pole.
 
     Returns:
         The :class:`EpisodeRecord`.
     """
     if not seconds > 0:
         raise ValueError(f"seconds must be > 0, got {seconds!r}")
-    hold = _hold_function(task, hold_box)
     steps = round(seconds / plant.dt)
     state = plant.reset(task.start if start is None else start)
     if hasattr(controller, "reset"):
@@ -120,7 +98,10 @@ def run_episode(
     in_goal = np.asarray(task.is_goal(states_a))
     reached = bool(in_goal.any())
     first = int(np.argmax(in_goal)) if reached else None
-    balanced = bool(reached and np.all(hold(states_a[first:])))
+    held = slice(first, None)
+    if reached and task.hold.seconds is not None:
+        held = slice(first, first + round(task.hold.seconds / plant.dt) + 1)
+    balanced = bool(reached and np.all(task.holds(states_a[held])))
     complete = valid and len(actions) == steps
     return EpisodeRecord(
         times=plant.dt * np.arange(len(states_a)),

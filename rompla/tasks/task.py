@@ -8,7 +8,7 @@ import numpy as np
 
 from rompla.utils import as_rng, check_finite, wrap_angles
 
-__all__ = ["Task"]
+__all__ = ["Hold", "Task"]
 
 
 def _vector(value: object, n: int, what: str) -> np.ndarray:
@@ -16,6 +16,30 @@ def _vector(value: object, n: int, what: str) -> np.ndarray:
     check_finite(out, what)
     out.setflags(write=False)
     return out
+
+
+@dataclass(frozen=True)
+class Hold:
+    """What must hold once the goal region is reached, for an episode to succeed.
+
+    Attributes:
+        names: the state dimensions held, by name; an empty tuple holds nothing (reaching the
+            goal is enough, as for the mountain car's flag).
+        scale: each held dimension stays within ``scale`` times its goal tolerance of the goal.
+        seconds: for how long after the first entry into the goal region (None: to the end of
+            the episode).
+    """
+
+    names: tuple[str, ...]
+    scale: float = 1.5
+    seconds: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "names", tuple(self.names))
+        if not (np.isfinite(self.scale) and self.scale > 0):
+            raise ValueError(f"Hold.scale must be finite and > 0, got {self.scale!r}")
+        if self.seconds is not None and not (np.isfinite(self.seconds) and self.seconds > 0):
+            raise ValueError(f"Hold.seconds must be > 0 or None, got {self.seconds!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,6 +56,9 @@ class Task:
         sample_low, sample_high: the box the planner samples states in, shape (nx,).
         periodic: bool, shape (nx,): angle dimensions, wrapped in differences.
         horizon: the longest plan or episode, in seconds.
+        hold: what must hold after the goal is reached; default the angles (the periodic
+            dimensions: a pole must stay up) within 1.5 times their tolerance to the episode's
+            end, and nothing for a task without angles.  Its names must be state names.
     """
 
     name: str
@@ -44,6 +71,7 @@ class Task:
     sample_high: np.ndarray
     periodic: np.ndarray = field(default=None)  # type: ignore[assignment]
     horizon: float = 10.0
+    hold: Hold | None = None
 
     def __post_init__(self) -> None:
         n = len(self.state_names)
@@ -60,6 +88,15 @@ class Task:
             raise ValueError("Task.sample_low must be below Task.sample_high in every dimension")
         if not self.horizon > 0:
             raise ValueError(f"Task.horizon must be > 0 seconds, got {self.horizon}")
+        hold = self.hold
+        if hold is None:
+            hold = Hold(tuple(np.asarray(self.state_names)[periodic]))
+        if not isinstance(hold, Hold):
+            raise ValueError(f"Task.hold must be a Hold, got {type(hold).__name__}")
+        unknown = [name for name in hold.names if name not in self.state_names]
+        if unknown:
+            raise ValueError(f"Task.hold names {unknown} are not state names {self.state_names}")
+        object.__setattr__(self, "hold", hold)
 
     @property
     def state_dim(self) -> int:
@@ -82,6 +119,12 @@ class Task:
         excess = np.abs(self.difference(states, self.goal)) - self.tolerance
         return np.all(excess <= 1e-12, axis=-1)
 
+    def holds(self, states: np.ndarray) -> np.ndarray:
+        """Whether states (..., nx) satisfy :attr:`hold`'s bounds around the goal; shape (...,)."""
+        index = [self.state_names.index(name) for name in self.hold.names]
+        half = self.hold.scale * self.tolerance[index]
+        return np.all(np.abs(self.difference(states, self.goal)[..., index]) < half, axis=-1)
+
     def sample(self, rng: np.random.Generator | int | None, n: int | None = None) -> np.ndarray:
         """Uniform states in the sampling box; shape (nx,) or (n, nx)."""
         size = None if n is None else (n, self.state_dim)
@@ -95,6 +138,10 @@ class Task:
         out: dict[str, object] = {"name": self.name, "state_names": list(self.state_names)}
         out.update({attr: getattr(self, attr).tolist() for attr in _ARRAY_FIELDS})
         out["horizon"] = self.horizon
+        out["hold"] = {
+            "names": list(self.hold.names),
+            **{k: getattr(self.hold, k) for k in ("scale", "seconds")},
+        }
         return out
 
     @classmethod
@@ -106,10 +153,12 @@ class Task:
         """
         try:
             arrays = {attr: data[attr] for attr in _ARRAY_FIELDS}
+            hold = data.get("hold")
             return cls(
                 name=data["name"],
                 state_names=tuple(data["state_names"]),
                 horizon=data["horizon"],
+                hold=None if hold is None else Hold(**hold),
                 **arrays,
             )
         except (KeyError, TypeError) as err:
