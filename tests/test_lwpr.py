@@ -7,7 +7,7 @@ import pickle
 import numpy as np
 import pytest
 
-from rompla.learning.lwpr import LWPR, NO_SUPPORT_STD
+from rompla.learning.lwpr import _STATE_FIELDS, LWPR, NO_SUPPORT_STD, _SubModel
 
 
 def _cross(X: np.ndarray) -> np.ndarray:
@@ -281,6 +281,32 @@ def test_bad_inputs() -> None:
 def test_bad_hyper_parameters(kwargs) -> None:
     with pytest.raises(ValueError):
         LWPR(2, 1, **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "reported"),
+    [
+        ({"w_gen": 0.0, "kernel": "x", "init_D": -1.0}, "w_gen"),
+        ({"tau_lambda": 2.0, "penalty": -1.0}, "tau_lambda"),
+        ({"penalty": -1.0, "meta": 1}, "penalty"),
+        ({"meta": 1, "kernel": "x"}, "meta"),
+        ({"kernel": "x", "init_D": -1.0}, "kernel"),
+        ({"init_D": -1.0, "init_alpha": 0.0, "norm_in": [0.0]}, "init_D"),
+        ({"init_alpha": 0.0, "norm_in": [0.0]}, "init_alpha"),
+        ({"norm_in": [0.0], "norm_out": [0.0]}, "norm_in"),
+    ],
+)
+def test_first_bad_hyper_parameter_reported(kwargs, reported) -> None:
+    # Sizes, scalars, switches, matrices, normalisers: always the same one of several.
+    with pytest.raises(ValueError, match=f"^{reported} must"):
+        LWPR(2, 1, **kwargs)
+
+
+def test_state_tuple_follows_state_fields() -> None:
+    # The kernels unpack the state tuple by position; arrays() spells the order out.
+    sub = _SubModel(2, 4)
+    assert len(sub.arrays()) == len(_STATE_FIELDS)
+    assert all(a is getattr(sub, f) for a, f in zip(sub.arrays(), _STATE_FIELDS))
 
 
 def test_full_init_d_accepted() -> None:

@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from rompla.learning.model import model_size
 from rompla.phases.kipla import KiPLA
 from rompla.phases.pipeline import new_model
 from rompla.phases.presets import preset
@@ -35,7 +36,7 @@ def run_seed(
         "real_interaction_s": kipla.real_interaction_s,
         "wall_s": wall,
         "planning_s_per_iteration": float(np.mean(planning)),
-        "final_rfs": kipla.model.n_receptive_fields,
+        "final_rfs": model_size(kipla.model),
     }
 
 

@@ -1,13 +1,14 @@
 """Numba-compiled inner loops of :class:`rompla.learning.lwpr.LWPR`.
 
 The algorithm follows the reference LWPR library of Klanke, Vijayakumar & Schaal
-(JMLR 2008, ``lwpr_aux.c``); equation numbers are not repeated here, but every
-function names the reference routine it corresponds to.
+(JMLR 2008, ``lwpr_aux.c``); equation numbers are not repeated here, but a function
+that corresponds to a reference routine names it.
 
 Storage layout (one sub-model = one output dimension, capacity ``K`` RFs, ``n`` inputs).
-All per-RF state lives in a few field-major arrays so that the kernels take a handful
-of arguments (low dispatch overhead for single-sample calls) and so that the fields
-read by every activation computation (centres, D) are contiguous over RFs:
+All per-RF state lives in a few field-major arrays (few arguments: low dispatch overhead
+for single-sample calls), laid out so that the fields read by every activation
+computation (centres, D) are contiguous over RFs. The kernels take them as one tuple
+``rf = (rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int)``:
 
 =========  ==================  ===================================================
 array      shape               fields (first index)
@@ -96,6 +97,13 @@ KERNEL_BISQUARE = 1
 INIT_D = 0
 INIT_M = 1
 INIT_ALPHA = 2
+
+# Derivatives of the distance-metric cost, ``deriv`` (4, n, n) (see the section there).
+DER_DWDM = 0
+DER_DJDM = 1
+DER_DDWDMDM = 2
+DER_DDJDMDM = 3
+N_DER = 4
 
 # Only RFs with activation above this are updated (reference: hard-coded 0.001).
 W_UPDATE_MIN = 0.001
@@ -187,12 +195,13 @@ def _candidates(xn, n_rf, rf_mat, rf_vec, diag, q_max, xc, cand, qs):
 
 
 @njit(cache=True)
-def _init_rf(k, tmpl, xn, yn, rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int, hp, init):
+def _init_rf(k, tmpl, xn, yn, rf, hp, init):
     """Initialise slot ``k`` as a new RF centred at ``xn`` (reference ``lwpr_aux_init_rf``).
 
     ``tmpl >= 0`` copies the distance metric, learning rates, n_reg and beta0 from that
     (trustworthy, nearby) RF, otherwise the model's ``init_D`` / ``init_alpha`` are used.
     """
+    rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int = rf
     n = xn.shape[0]
     rf_mat[:, k] = 0.0
     rf_pmat[:, k] = 0.0
@@ -232,7 +241,9 @@ def _init_rf(k, tmpl, xn, yn, rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int,
 
 
 @njit(cache=True)
-def _copy_rf(dst, src, rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int):
+def _copy_rf(dst, src, rf):
+    """Overwrite RF slot ``dst`` with RF ``src``."""
+    rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int = rf
     rf_mat[:, dst] = rf_mat[:, src]
     rf_pmat[:, dst] = rf_pmat[:, src]
     rf_pvec[:, dst] = rf_pvec[:, src]
@@ -242,8 +253,12 @@ def _copy_rf(dst, src, rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int):
 
 
 @njit(cache=True, inline="always")
-def _update_means(k, xn, yn, w, rf_pvec, rf_vec, rf_scal, xmz):
-    """Weighted, forgetting running means (reference ``lwpr_aux_update_means``)."""
+def _update_means(k, xn, yn, w, rf, xmz):
+    """Weighted, forgetting running means (reference ``lwpr_aux_update_means``).
+
+    Writes the mean-removed input to ``xmz`` (n,) and returns the mean-removed target.
+    """
+    _, _, rf_pvec, rf_vec, rf_scal, _ = rf
     n = xn.shape[0]
     swl = rf_pvec[PV_SUMW, k, 0] * rf_pvec[PV_LAMBDA, k, 0]
     inv = 1.0 / (swl + w)
@@ -259,12 +274,21 @@ def _update_means(k, xn, yn, w, rf_pvec, rf_vec, rf_scal, xmz):
 
 
 @njit(cache=True, inline="always")
-def _update_regression(k, x, y, w, rf_pmat, rf_pvec, rf_scal, rf_int, xres, yres, ecv, ytar, xu):
+def _regression_workspace(n):
+    """Scratch of ``_update_regression``: (xres (n, n), yres, ecv, ytar, xu (n,))."""
+    return np.empty((n, n)), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+
+
+@njit(cache=True, inline="always")
+def _update_regression(k, x, y, w, rf, ws):
     """Incremental PLS step (reference ``lwpr_aux_update_regression``).
 
-    ``x``/``y`` are mean-removed. Returns (e_cv, e): the leave-one-out residual (prediction
-    before this update, last trustworthy projection) and the residual after the update.
+    ``x`` (n,) / ``y`` are mean-removed; ``ws`` is a ``_regression_workspace``. Returns
+    (e_cv, e): the leave-one-out residual (prediction before this update, last
+    trustworthy projection) and the residual after the update.
     """
+    _, rf_pmat, rf_pvec, _, rf_scal, rf_int = rf
+    xres, yres, ecv, ytar, xu = ws
     n = x.shape[0]
     nreg = rf_int[I_NREG, k]
     s = rf_pvec[PV_S, k]
@@ -346,203 +370,331 @@ def _update_regression(k, x, y, w, rf_pmat, rf_pvec, rf_scal, rf_int, xres, yres
     return e_cv, e
 
 
-@njit(cache=True, inline="always")
-def _update_distance_metric(
-    k,
-    w,
-    dwdq,
-    ddwdqdq,
-    e_cv,
-    e,
-    xn,
-    rf_mat,
-    rf_pvec,
-    rf_vec,
-    rf_scal,
-    rf_int,
-    hp,
-    diag,
-    meta,
-    dx,
-    ps,
-    pse,
-    dok,
-    dwdm,
-    dj2dm,
-    ddwdmdm,
-    ddj2dmdm,
-):
-    """Gradient step on the penalised leave-one-out cost w.r.t. M.
+# ---------------------------------------------------------------------------------------
+# Distance-metric adaptation (reference ``lwpr_aux_update_distance_metric``).
+#
+# The cost is J = J1(w(M)) + (w/W) J2(M): J1 the leave-one-out (PRESS) error, which depends
+# on M only through the activation w, and J2 = (penalty / n) Σ D_ij², the penalty on large D.
+# Derivatives w.r.t. M therefore come from those of w and J2 w.r.t. M (``_dist_derivatives``,
+# as the reference ``lwpr_aux_dist_derivatives``) and those of J1 w.r.t. w (``_dj1dw``,
+# ``_ddj1dwdw``), combined by the chain rule. M is upper triangular (diagonal with
+# ``diag``); only those elements are touched.
+#
+# Tuples passed around: ``act`` = (w, dw/dq, d²w/dq²) from ``_kernel_w``; ``err`` =
+# (e_cv, e) from ``_update_regression``; ``loo`` = (w, e, e_cv, h, W, E), the scalars of
+# the cost at this sample (h leverage, W sum of weights, E sum of squared LOO errors).
+# ``deriv`` (4, n, n) holds dw/dM, dJ2/dM, d²w/dM², d²J2/dM² (``DER_*``; the second
+# derivatives only with meta learning); dJ/dM and d²J/dM² replace dJ2/dM and d²J2/dM² in
+# place. The RF's fields are indexed in the state arrays rather than passed as views:
+# every view is reference counted, and in these short loops that costs measurably.
+# ---------------------------------------------------------------------------------------
 
-    Reference ``lwpr_aux_update_distance_metric`` + ``lwpr_aux_dist_derivatives``,
-    including the incremental delta-bar-delta meta-learning of the per-element rates.
+
+@njit(cache=True, inline="always")
+def _metric_workspace(n):
+    """Scratch of ``_update_distance_metric``: (dx, ps, pse (n,), dok (n,) bool, deriv)."""
+    return (
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n, dtype=np.bool_),
+        np.zeros((N_DER, n, n)),
+    )
+
+
+@njit(cache=True, inline="always")
+def _trusted_projections(k, nr, rf_pvec, dok):
+    """Mark in ``dok`` (nr,) the projections whose statistics enter the cost; returns dok[0].
+
+    A projection's statistics are only trusted once its effective sample count (under
+    forgetting) is non-negligible.
     """
-    n = xn.shape[0]
-    nr = rf_int[I_NREG, k]
     lam0 = rf_pvec[PV_LAMBDA, k, 0]
     for i in range(nr):
-        # Statistics of a projection are only trusted once its effective sample count
-        # (under forgetting) is non-negligible.
         dok[i] = rf_pvec[PV_NDATA, k, i] * (1.0 - lam0) > 0.1
-    if not dok[0]:
-        return
-    penalty = hp[HP_PENALTY] / n
-    e2 = e * e
-    e_cv2 = e_cv * e_cv
-    s = rf_pvec[PV_S, k]
-    sss2 = rf_pvec[PV_SSS2, k]
-    hh = rf_pvec[PV_H, k]
-    rr = rf_pvec[PV_R, k]
+    return dok[0]
 
-    h = 0.0
-    for i in range(nr):
-        if dok[i]:
-            h += s[i] * s[i] / sss2[i]
-    h *= w
-    W = rf_pvec[PV_SUMW, k, 0]
+
+@njit(cache=True, inline="always")
+def _loo_error_sum(k, nr, rf_pvec):
+    """E: the weighted squared LOO errors of the projections that predict (cf. predict)."""
+    n = rf_pvec.shape[2]
     if nr == 1:
-        E = rf_pvec[PV_SUMECV2, k, 0]
-    elif rf_pvec[PV_NDATA, k, nr - 1] > 2 * n:
-        E = rf_pvec[PV_SUMECV2, k, nr - 1]
-    else:
-        E = rf_pvec[PV_SUMECV2, k, nr - 2]
-    # Damp the step while the fit error is still far above the LOO error.
-    tm = rf_scal[S_SUME2, k] / (E + 1e-10)
+        return rf_pvec[PV_SUMECV2, k, 0]
+    if rf_pvec[PV_NDATA, k, nr - 1] > 2 * n:
+        return rf_pvec[PV_SUMECV2, k, nr - 1]
+    return rf_pvec[PV_SUMECV2, k, nr - 2]
+
+
+@njit(cache=True, inline="always")
+def _transient_multiplier(sum_e2, E):
+    """Step scale (sum_e2 / E)⁴, at most 1 (reference ``transMul``).
+
+    Damps the step while the fit error is still far below the LOO error, i.e. while the
+    RF has seen too little data for its cost to say much about D.
+    """
+    tm = sum_e2 / (E + 1e-10)
     tm *= tm
     tm *= tm
     if tm > 1.0:
         tm = 1.0
+    return tm
 
+
+@njit(cache=True, inline="always")
+def _leverage(k, nr, w, rf_pvec, dok):
+    """h = w Σ s²/SSs2 over the trusted projections: this sample's weight in its own fit."""
+    h = 0.0
+    for i in range(nr):
+        if dok[i]:
+            s = rf_pvec[PV_S, k, i]
+            h += s * s / rf_pvec[PV_SSS2, k, i]
+    h *= w
+    return h
+
+
+@njit(cache=True, inline="always")
+def _dj1dw(k, nr, loo, rf_pvec, dok, ps, pse):
+    """dJ1/dw; leaves ps = s/SSs2 and pse = e ps (nr,) (0 where untrusted) for d²J1/dw²."""
+    _, e, e_cv, _, W, E = loo
+    e_cv2 = e_cv * e_cv
     dj1dw = -E / W + e_cv2
     for i in range(nr):
         if dok[i]:
-            ps[i] = s[i] / sss2[i]
+            ps[i] = rf_pvec[PV_S, k, i] / rf_pvec[PV_SSS2, k, i]
             pse[i] = e * ps[i]
-            dj1dw -= 2.0 * pse[i] * hh[i] + 2.0 * ps[i] * ps[i] * rr[i]
+            dj1dw -= 2.0 * pse[i] * rf_pvec[PV_H, k, i] + 2.0 * ps[i] * ps[i] * rf_pvec[PV_R, k, i]
         else:
             ps[i] = 0.0
             pse[i] = 0.0
     dj1dw /= W
-    wW = w / W
+    return dj1dw
 
-    for i in range(n):
-        dx[i] = xn[i] - rf_vec[V_C, k, i]
 
-    M = rf_mat[MAT_M, k]
-    D = rf_mat[MAT_D, k]
-    alpha = rf_mat[MAT_ALPHA, k]
-    bb = rf_mat[MAT_B, k]
-    hm = rf_mat[MAT_HMETA, k]
-    pen2 = 2.0 * penalty
+@njit(cache=True, inline="always")
+def _ddj1dwdw(k, nr, loo, rf_pvec, ps, pse):
+    """d²J1/dw², from the ps and pse left by ``_dj1dw``."""
+    w, e, e_cv, h, W, E = loo
+    e2 = e * e
+    e_cv2 = e_cv * e_cv
+    spse = 0.0
+    for i in range(nr):
+        spse += rf_pvec[PV_S, k, i] * pse[i]
+    ddj1dwdw = 2.0 * (e2 * h / w - e_cv2 / W) + E / (W * W)
+    for i in range(nr):
+        ddj1dwdw += 4.0 * (pse[i] / W + ps[i] * spse) * rf_pvec[PV_H, k, i]
+    ddj1dwdw /= W
+    return ddj1dwdw
 
-    if diag:
-        for a in range(n):
-            aux = 2.0 * M[a, a]
-            dq = dx[a] * dx[a] * aux
-            dwdm[a, a] = dq * dwdq
-            dj2dm[a, a] = pen2 * D[a, a] * aux
-            if meta:
-                ddwdmdm[a, a] = ddwdqdq * dq * dq + 2.0 * dwdq * dx[a] * dx[a]
-                ddj2dmdm[a, a] = pen2 * (2.0 * D[a, a] + aux * aux)
-    else:
-        for a in range(n):
-            for m in range(a, n):
-                dq = 0.0
-                sa = 0.0
-                sa1 = 0.0
-                for i in range(a, n):
-                    mai = M[a, i]
-                    dq += dx[i] * mai
-                    sa += D[i, m] * mai
-                    if meta:
-                        sa1 += (2.0 if i == m else 1.0) * mai * mai
-                dq *= 2.0 * dx[m]
-                dwdm[a, m] = dq * dwdq
-                dj2dm[a, m] = 2.0 * pen2 * sa
+
+@njit(cache=True, inline="always")
+def _dist_derivatives_diag(k, rf_mat, dx, act, pen2, meta, deriv):
+    """``_dist_derivatives`` for a diagonal M."""
+    _, dwdq, ddwdqdq = act
+    for a in range(dx.shape[0]):
+        aux = 2.0 * rf_mat[MAT_M, k, a, a]
+        dq = dx[a] * dx[a] * aux
+        deriv[DER_DWDM, a, a] = dq * dwdq
+        deriv[DER_DJDM, a, a] = pen2 * rf_mat[MAT_D, k, a, a] * aux
+        if meta:
+            deriv[DER_DDWDMDM, a, a] = ddwdqdq * dq * dq + 2.0 * dwdq * dx[a] * dx[a]
+            deriv[DER_DDJDMDM, a, a] = pen2 * (2.0 * rf_mat[MAT_D, k, a, a] + aux * aux)
+
+
+@njit(cache=True, inline="always")
+def _dist_derivatives_full(k, rf_mat, dx, act, pen2, meta, deriv):
+    """``_dist_derivatives`` for an upper-triangular M."""
+    _, dwdq, ddwdqdq = act
+    n = dx.shape[0]
+    for a in range(n):
+        for m in range(a, n):
+            dq = 0.0
+            sa = 0.0
+            sa1 = 0.0
+            for i in range(a, n):
+                mai = rf_mat[MAT_M, k, a, i]
+                dq += dx[i] * mai
+                sa += rf_mat[MAT_D, k, i, m] * mai
                 if meta:
-                    ddwdmdm[a, m] = ddwdqdq * dq * dq + 2.0 * dwdq * dx[m] * dx[m]
-                    ddj2dmdm[a, m] = 2.0 * pen2 * (D[m, m] + sa1)
+                    sa1 += (2.0 if i == m else 1.0) * mai * mai
+            dq *= 2.0 * dx[m]
+            deriv[DER_DWDM, a, m] = dq * dwdq
+            deriv[DER_DJDM, a, m] = 2.0 * pen2 * sa
+            if meta:
+                deriv[DER_DDWDMDM, a, m] = ddwdqdq * dq * dq + 2.0 * dwdq * dx[m] * dx[m]
+                deriv[DER_DDJDMDM, a, m] = 2.0 * pen2 * (rf_mat[MAT_D, k, m, m] + sa1)
 
+
+@njit(cache=True, inline="always")
+def _dist_derivatives(k, rf_mat, dx, act, pen2, diag, meta, deriv):
+    """dw/dM and dJ2/dM of RF ``k``, with ``meta`` also the diagonal second derivatives.
+
+    Reference ``lwpr_aux_dist_derivatives``. ``dx`` (n,) = x - c; ``pen2`` = 2 penalty.
+    """
+    if diag:
+        _dist_derivatives_diag(k, rf_mat, dx, act, pen2, meta, deriv)
+    else:
+        _dist_derivatives_full(k, rf_mat, dx, act, pen2, meta, deriv)
+
+
+@njit(cache=True, inline="always")
+def _max_abs_factor(k, rf_mat, diag):
+    """Largest |M_ij| of RF ``k`` over the adapted elements (upper triangle, or diagonal)."""
+    n = rf_mat.shape[2]
     maxm = 0.0
     for a in range(n):
         m0 = a if diag else 0
         for m in range(m0, a + 1):
-            # (m, a) with m <= a: upper triangle, or just the diagonal.
-            v = abs(M[m, a])
+            v = abs(rf_mat[MAT_M, k, m, a])
             if v > maxm:
                 maxm = v
-    # dJ/dM, reusing dj2dm.
+    return maxm
+
+
+@njit(cache=True, inline="always")
+def _cost_gradient(wW, dj1dw, deriv, diag):
+    """dJ/dM = (w/W) dJ2/dM + dw/dM dJ1/dw, in place of dJ2/dM."""
+    n = deriv.shape[1]
     for a in range(n):
         m0 = a if diag else 0
         for m in range(m0, a + 1):
-            dj2dm[m, a] = wW * dj2dm[m, a] + dwdm[m, a] * dj1dw
+            deriv[DER_DJDM, m, a] = wW * deriv[DER_DJDM, m, a] + deriv[DER_DWDM, m, a] * dj1dw
 
-    if meta:
-        spse = 0.0
-        for i in range(nr):
-            spse += s[i] * pse[i]
-        ddj1dwdw = 2.0 * (e2 * h / w - e_cv2 / W) + E / (W * W)
-        for i in range(nr):
-            ddj1dwdw += 4.0 * (pse[i] / W + ps[i] * spse) * hh[i]
-        ddj1dwdw /= W
-        mr = hp[HP_META_RATE]
-        for a in range(n):
-            m0 = a if diag else 0
-            for m in range(m0, a + 1):
-                dd = wW * ddj2dmdm[m, a] + ddwdmdm[m, a] * dj1dw
-                dd += dwdm[m, a] * dwdm[m, a] * ddj1dwdw
-                # Incremental delta-bar-delta (Sutton 1992) with the reference's clipping.
-                aux = mr * tm * dj2dm[m, a] * hm[m, a]
-                if aux > 0.1:
-                    aux = 0.1
-                elif aux < -0.1:
-                    aux = -0.1
-                bv = bb[m, a] - aux
-                if bv > 10.0:
-                    bv = 10.0
-                elif bv < -10.0:
-                    bv = -10.0
-                bb[m, a] = bv
-                al = np.exp(bv)
-                alpha[m, a] = al
-                aux = 1.0 - al * dd * tm
-                if aux < 0.0:
-                    aux = 0.0
-                hm[m, a] = hm[m, a] * aux - al * tm * dj2dm[m, a]
 
+@njit(cache=True, inline="always")
+def _cost_curvature(wW, dj1dw, ddj1dwdw, deriv, diag):
+    """Diagonal of d²J/dM² (elementwise), in place of d²J2/dM²."""
+    n = deriv.shape[1]
     for a in range(n):
         m0 = a if diag else 0
         for m in range(m0, a + 1):
-            dm = alpha[m, a] * tm * dj2dm[m, a]
+            dwdm = deriv[DER_DWDM, m, a]
+            dd = wW * deriv[DER_DDJDMDM, m, a] + deriv[DER_DDWDMDM, m, a] * dj1dw
+            dd += dwdm * dwdm * ddj1dwdw
+            deriv[DER_DDJDMDM, m, a] = dd
+
+
+@njit(cache=True, inline="always")
+def _meta_update(k, rf_mat, deriv, tm, meta_rate, diag):
+    """Incremental delta-bar-delta (Sutton 1992) of the log learning rates b = log alpha.
+
+    h_meta is a decaying trace of M's recent steps; b grows while the descent direction
+    -dJ/dM keeps agreeing with it and shrinks when they disagree. Both steps are clipped
+    as in the reference.
+    """
+    n = rf_mat.shape[2]
+    for a in range(n):
+        m0 = a if diag else 0
+        for m in range(m0, a + 1):
+            djdm = deriv[DER_DJDM, m, a]
+            aux = meta_rate * tm * djdm * rf_mat[MAT_HMETA, k, m, a]
+            if aux > 0.1:
+                aux = 0.1
+            elif aux < -0.1:
+                aux = -0.1
+            bv = rf_mat[MAT_B, k, m, a] - aux
+            if bv > 10.0:
+                bv = 10.0
+            elif bv < -10.0:
+                bv = -10.0
+            rf_mat[MAT_B, k, m, a] = bv
+            al = np.exp(bv)
+            rf_mat[MAT_ALPHA, k, m, a] = al
+            aux = 1.0 - al * deriv[DER_DDJDMDM, m, a] * tm
+            if aux < 0.0:
+                aux = 0.0
+            rf_mat[MAT_HMETA, k, m, a] = rf_mat[MAT_HMETA, k, m, a] * aux - al * tm * djdm
+
+
+@njit(cache=True, inline="always")
+def _step_factor(k, rf_mat, deriv, tm, maxm, diag):
+    """M -= alpha tm dJ/dM elementwise; ``maxm`` is the largest |M_ij| before the step."""
+    n = rf_mat.shape[2]
+    for a in range(n):
+        m0 = a if diag else 0
+        for m in range(m0, a + 1):
+            dm = rf_mat[MAT_ALPHA, k, m, a] * tm * deriv[DER_DJDM, m, a]
             # A step of more than 10 % of the largest element signals a too-large rate:
             # halve it and skip this step (reference safety heuristic).
             if dm > 0.1 * maxm:
-                alpha[m, a] *= 0.5
+                rf_mat[MAT_ALPHA, k, m, a] *= 0.5
             else:
-                M[m, a] -= dm
+                rf_mat[MAT_M, k, m, a] -= dm
 
+
+@njit(cache=True, inline="always")
+def _metric_from_factor(k, rf_mat, diag):
+    """D = MᵀM for RF ``k`` (symmetric, both triangles written)."""
+    n = rf_mat.shape[2]
     if diag:
         for a in range(n):
-            D[a, a] = M[a, a] * M[a, a]
+            rf_mat[MAT_D, k, a, a] = rf_mat[MAT_M, k, a, a] * rf_mat[MAT_M, k, a, a]
     else:
         for j in range(n):
             for i in range(j, n):
                 acc = 0.0
                 for q in range(j + 1):
-                    acc += M[q, i] * M[q, j]
-                D[i, j] = acc
-                D[j, i] = acc
-
-    for i in range(nr):
-        if dok[i]:
-            lam = rf_pvec[PV_LAMBDA, k, i]
-            hh[i] = lam * hh[i] + (w / (1.0 - h)) * s[i] * e_cv * tm
-            rr[i] = lam * rr[i] + (w * w * e_cv2 / (1.0 - h)) * s[i] * s[i] * tm
+                    acc += rf_mat[MAT_M, k, q, i] * rf_mat[MAT_M, k, q, j]
+                rf_mat[MAT_D, k, i, j] = acc
+                rf_mat[MAT_D, k, j, i] = acc
 
 
 @njit(cache=True, inline="always")
-def _check_add_projection(k, n, rf_pmat, rf_pvec, rf_scal, rf_int, hp):
+def _update_traces(k, nr, loo, tm, rf_pvec, dok):
+    """Forgetting sums H and r over past samples, which dJ1/dw of later samples needs."""
+    w, _, e_cv, h, _, _ = loo
+    e_cv2 = e_cv * e_cv
+    for i in range(nr):
+        if dok[i]:
+            lam = rf_pvec[PV_LAMBDA, k, i]
+            s = rf_pvec[PV_S, k, i]
+            rf_pvec[PV_H, k, i] = lam * rf_pvec[PV_H, k, i] + (w / (1.0 - h)) * s * e_cv * tm
+            rf_pvec[PV_R, k, i] = (
+                lam * rf_pvec[PV_R, k, i] + (w * w * e_cv2 / (1.0 - h)) * s * s * tm
+            )
+
+
+@njit(cache=True, inline="always")
+def _update_distance_metric(k, xn, act, err, rf, hp, diag, meta, ws):
+    """Gradient step on the penalised leave-one-out cost w.r.t. M of RF ``k``.
+
+    Reference ``lwpr_aux_update_distance_metric``, including the incremental
+    delta-bar-delta meta-learning of the per-element rates. ``xn`` (n,) is the normalised
+    input, ``act`` / ``err`` as above, ``ws`` a ``_metric_workspace``.
+    """
+    rf_mat, _, rf_pvec, rf_vec, rf_scal, rf_int = rf
+    dx, ps, pse, dok, deriv = ws
+    n = xn.shape[0]
+    nr = rf_int[I_NREG, k]
+    if not _trusted_projections(k, nr, rf_pvec, dok):
+        return
+    w = act[0]
+    e_cv, e = err
+    W = rf_pvec[PV_SUMW, k, 0]
+    E = _loo_error_sum(k, nr, rf_pvec)
+    loo = (w, e, e_cv, _leverage(k, nr, w, rf_pvec, dok), W, E)
+    tm = _transient_multiplier(rf_scal[S_SUME2, k], E)
+    dj1dw = _dj1dw(k, nr, loo, rf_pvec, dok, ps, pse)
+    wW = w / W
+
+    for i in range(n):
+        dx[i] = xn[i] - rf_vec[V_C, k, i]
+    _dist_derivatives(k, rf_mat, dx, act, 2.0 * (hp[HP_PENALTY] / n), diag, meta, deriv)
+    maxm = _max_abs_factor(k, rf_mat, diag)
+    _cost_gradient(wW, dj1dw, deriv, diag)
+    if meta:
+        _cost_curvature(wW, dj1dw, _ddj1dwdw(k, nr, loo, rf_pvec, ps, pse), deriv, diag)
+        _meta_update(k, rf_mat, deriv, tm, hp[HP_META_RATE], diag)
+    _step_factor(k, rf_mat, deriv, tm, maxm, diag)
+    _metric_from_factor(k, rf_mat, diag)
+    _update_traces(k, nr, loo, tm, rf_pvec, dok)
+
+
+@njit(cache=True, inline="always")
+def _check_add_projection(k, rf, hp):
     """Add a PLS direction if it pays off (reference ``lwpr_aux_check_add_projection``)."""
+    _, rf_pmat, rf_pvec, _, rf_scal, rf_int = rf
+    n = rf_pvec.shape[2]
     nreg = rf_int[I_NREG, k]
     if nreg >= n:
         return
@@ -564,10 +716,29 @@ def _check_add_projection(k, n, rf_pmat, rf_pvec, rf_scal, rf_int, hp):
         rf_scal[S_SSP, k] = 0.0
 
 
+@njit(cache=True, inline="always")
+def _advance_forgetting(k, rf, tau, final_lam):
+    """Count the sample in n_data and move each lambda along its schedule to final_lam."""
+    _, _, rf_pvec, _, _, rf_int = rf
+    for r in range(rf_int[I_NREG, k]):
+        lam = rf_pvec[PV_LAMBDA, k, r]
+        rf_pvec[PV_NDATA, k, r] = rf_pvec[PV_NDATA, k, r] * lam + 1.0
+        rf_pvec[PV_LAMBDA, k, r] = tau * lam + final_lam * (1.0 - tau)
+
+
+@njit(cache=True, inline="always")
+def _wider_rf(i, j, rf_mat):
+    """Of RFs ``i`` and ``j`` the one with the smaller trace of D: the reference prunes it."""
+    tr_i = 0.0
+    tr_j = 0.0
+    for a in range(rf_mat.shape[2]):
+        tr_i += rf_mat[MAT_D, i, a, a]
+        tr_j += rf_mat[MAT_D, j, a, a]
+    return i if tr_i < tr_j else j
+
+
 @njit(cache=True)
-def update_submodel(
-    X, y, start, n_rf, rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int, hp, flags, init
-):
+def update_submodel(X, y, start, n_rf, rf, hp, flags, init):
     """Train one sub-model (one output) on samples ``X[start:]``, ``y[start:]`` in order.
 
     Parameters
@@ -576,7 +747,7 @@ def update_submodel(
     y : (N,) float64, normalised targets of this output.
     start : int, first sample to process.
     n_rf : int, number of RFs in use (slots ``0..n_rf-1``).
-    rf_* : state arrays (see module docstring), modified in place.
+    rf : tuple of the state arrays (see module docstring), modified in place.
     hp, flags, init : hyper-parameters (see ``HP_*``, ``F_*``, ``INIT_*``).
 
     Returns
@@ -584,6 +755,7 @@ def update_submodel(
     (stop, n_rf, n_pruned) : samples ``start..stop-1`` were processed. ``stop < N`` means
     the RF capacity is exhausted: the caller must grow the arrays and call again.
     """
+    rf_mat, _, _, rf_vec, rf_scal, rf_int = rf
     N, n = X.shape
     cap = rf_scal.shape[1]
     diag = flags[F_DIAG] != 0
@@ -597,18 +769,8 @@ def update_submodel(
 
     xc = np.empty(n)
     xmz = np.empty(n)
-    xu = np.empty(n)
-    xres = np.empty((n, n))
-    yres = np.empty(n)
-    ecv = np.empty(n)
-    ytar = np.empty(n)
-    ps = np.empty(n)
-    pse = np.empty(n)
-    dok = np.empty(n, dtype=np.bool_)
-    dwdm = np.zeros((n, n))
-    dj2dm = np.zeros((n, n))
-    ddwdmdm = np.zeros((n, n))
-    ddj2dmdm = np.zeros((n, n))
+    reg_ws = _regression_workspace(n)
+    metric_ws = _metric_workspace(n)
     cand = np.empty(cap, dtype=np.int64)
     qs = np.empty(cap)
     q_skip = _q_limit(min(W_UPDATE_MIN, 0.1 * w_gen, w_prune), kern)
@@ -628,7 +790,8 @@ def update_submodel(
         nc = _candidates(xn, n_rf, rf_mat, rf_vec, diag, q_skip, xc, cand, qs)
         for ic in range(nc):
             k = cand[ic]
-            w, dwdq, ddwdqdq = _kernel_w(qs[ic], kern)
+            act = _kernel_w(qs[ic], kern)
+            w = act[0]
             if w > w_sec:
                 if w > w_max:
                     ind_sec = ind_max
@@ -640,54 +803,37 @@ def update_submodel(
                     w_sec = w
             if w > W_UPDATE_MIN:
                 rf_scal[S_W, k] = w
-                ymz = _update_means(k, xn, yn, w, rf_pvec, rf_vec, rf_scal, xmz)
-                e_cv, e = _update_regression(
-                    k, xmz, ymz, w, rf_pmat, rf_pvec, rf_scal, rf_int, xres, yres, ecv, ytar, xu
-                )
+                ymz = _update_means(k, xn, yn, w, rf, xmz)
+                err = _update_regression(k, xmz, ymz, w, rf, reg_ws)
                 if update_d:
-                    _update_distance_metric(
-                        k, w, dwdq, ddwdqdq, e_cv, e, xn, rf_mat, rf_pvec, rf_vec, rf_scal,
-                        rf_int, hp, diag, meta, xc, ps, pse, dok, dwdm, dj2dm, ddwdmdm, ddj2dmdm,
-                    )  # fmt: skip
-                _check_add_projection(k, n, rf_pmat, rf_pvec, rf_scal, rf_int, hp)
-                for r in range(rf_int[I_NREG, k]):
-                    lam = rf_pvec[PV_LAMBDA, k, r]
-                    rf_pvec[PV_NDATA, k, r] = rf_pvec[PV_NDATA, k, r] * lam + 1.0
-                    rf_pvec[PV_LAMBDA, k, r] = tau * lam + final_lam * (1.0 - tau)
+                    _update_distance_metric(k, xn, act, err, rf, hp, diag, meta, metric_ws)
+                _check_add_projection(k, rf, hp)
+                _advance_forgetting(k, rf, tau, final_lam)
 
         if w_max <= w_gen:
             tmpl = -1
             if w_max > 0.1 * w_gen and rf_int[I_TRUST, ind_max] != 0:
                 tmpl = ind_max
-            _init_rf(n_rf, tmpl, xn, yn, rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int, hp,
-                     init)  # fmt: skip
+            _init_rf(n_rf, tmpl, xn, yn, rf, hp, init)
             n_rf += 1
         elif w_sec > w_prune:
-            tr_max = 0.0
-            tr_sec = 0.0
-            for i in range(n):
-                tr_max += rf_mat[MAT_D, ind_max, i, i]
-                tr_sec += rf_mat[MAT_D, ind_sec, i, i]
-            # The reference removes the RF with the smaller trace of D (the wider one).
-            prune = ind_max if tr_max < tr_sec else ind_sec
+            prune = _wider_rf(ind_max, ind_sec, rf_mat)
             if prune < n_rf - 1:
-                _copy_rf(prune, n_rf - 1, rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int)
+                _copy_rf(prune, n_rf - 1, rf)
             n_rf -= 1
             n_pruned += 1
     return N, n_rf, n_pruned
 
 
 @njit(cache=True)
-def predict_submodel(
-    X, n_rf, rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int, flags, cutoff, want_conf,
-    out_y, out_conf, out_wmax,
-):  # fmt: skip
-    """Predict one output at all rows of normalised ``X`` (N, n).
+def predict_submodel(X, n_rf, rf, flags, cutoff, want_conf, out_y, out_conf, out_wmax):
+    """Predict one output at all rows of normalised ``X`` (N, n) from the state tuple ``rf``.
 
     Writes the normalised prediction to ``out_y`` (N,), the confidence bound (reference
     ``lwpr_aux_predict_conf_one_T``; ``NO_SUPPORT_CONF`` where no RF is active) to
     ``out_conf`` (N,) if ``want_conf``, and the maximal activation to ``out_wmax`` (N,).
     """
+    rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int = rf
     N, n = X.shape
     diag = flags[F_DIAG] != 0
     kern = flags[F_KERNEL]
@@ -747,14 +893,13 @@ def predict_submodel(
 
 
 @njit(cache=True)
-def predict_jacobian_submodel(
-    X, n_rf, rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int, flags, cutoff, out_y, out_j
-):
+def predict_jacobian_submodel(X, n_rf, rf, flags, cutoff, out_y, out_j):
     """Prediction (N,) and gradient d y / d x (N, n), both in normalised units.
 
     Reference ``lwpr_aux_predict_one_J_T``; the local slope is obtained by reverse-mode
     differentiation through the PLS projection chain instead of forming d s / d x.
     """
+    rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int = rf
     N, n = X.shape
     diag = flags[F_DIAG] != 0
     kern = flags[F_KERNEL]

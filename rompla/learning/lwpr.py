@@ -77,7 +77,9 @@ class _SubModel:
         return self.rf_scal.shape[1]
 
     def arrays(self) -> tuple[np.ndarray, ...]:
-        return tuple(getattr(self, f) for f in _STATE_FIELDS)
+        """The state arrays in ``_STATE_FIELDS`` order: the kernels' ``rf`` tuple."""
+        # Spelled out: a generator over _STATE_FIELDS costs ~1 µs per predict call.
+        return (self.rf_mat, self.rf_pmat, self.rf_pvec, self.rf_vec, self.rf_scal, self.rf_int)
 
     def resize(self, capacity: int) -> None:
         for f in _STATE_FIELDS:
@@ -103,6 +105,54 @@ def _check_finite(arr: np.ndarray, name: str) -> None:
             f"{name} must be finite (no NaN/inf); found {arr[tuple(bad)]!r} at index "
             f"{tuple(int(b) for b in bad)}"
         )
+
+
+# Scalar hyper-parameters that must be > 0, in the order they are checked: name, index in
+# the kernels' ``hp`` vector, upper bound (or None), whether the upper bound is allowed.
+_POSITIVE_SCALARS = (
+    ("w_gen", _k.HP_W_GEN, 1.0, False),
+    ("w_prune", _k.HP_W_PRUNE, None, False),
+    ("meta_rate", _k.HP_META_RATE, None, False),
+    ("init_S2", _k.HP_INIT_S2, None, False),
+    ("add_threshold", _k.HP_ADD_THRESHOLD, None, False),
+    ("init_lambda", _k.HP_INIT_LAMBDA, 1.0, True),
+    ("final_lambda", _k.HP_FINAL_LAMBDA, 1.0, True),
+    ("tau_lambda", _k.HP_TAU_LAMBDA, 1.0, True),
+)
+
+
+def _check_positive_int(value: Any, name: str) -> None:
+    # bool is an int subclass, but LWPR(True) is surely a mistake.
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+
+def _check_real(value: Any, name: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+
+
+def _positive_real(
+    value: Any, name: str, *, upper: float | None = None, closed: bool = False
+) -> float:
+    """``value`` as a float in (0, upper) (``closed``: (0, upper]), or (0, inf) without upper."""
+    _check_real(value, name)
+    v = float(value)
+    ok = math.isfinite(v) and v > 0.0
+    if upper is not None:
+        ok = ok and (v <= upper if closed else v < upper)
+    if not ok:
+        rng = f"(0, {upper}{']' if closed else ')'}" if upper is not None else "> 0"
+        raise ValueError(f"{name} must be finite and in {rng}, got {v!r}")
+    return v
+
+
+def _non_negative_real(value: Any, name: str) -> float:
+    """``value`` as a finite float >= 0."""
+    _check_real(value, name)
+    if not (math.isfinite(float(value)) and float(value) >= 0.0):
+        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+    return float(value)
 
 
 class LWPR:
@@ -229,48 +279,56 @@ class LWPR:
         return {name: getattr(self, name) for name in self._PARAM_NAMES}
 
     def _configure(self) -> None:
-        """Validate the hyper-parameters and derive the arrays the kernels take."""
+        """Validate the hyper-parameters and derive the arrays the kernels take.
+
+        The checks run in a fixed order (sizes, scalars, switches, matrices, normalisers):
+        of several bad arguments, the first in that order is reported.
+        """
         for name in ("n_in", "n_out", "initial_capacity"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
-        n = int(self.n_in)
-        self.n_in = n
+            _check_positive_int(getattr(self, name), name)
+        self.n_in = int(self.n_in)
         self.n_out = int(self.n_out)
+        hp = self._hyper_parameter_vector()
+        flags = self._flag_vector()
+        init = self._initial_matrices()
+        self._norm_in = self._norm("norm_in", self.n_in)
+        self._norm_out = self._norm("norm_out", self.n_out)
+        self._hp, self._flags, self._init = hp, flags, init
 
-        def positive(name: str, *, upper: float | None = None, closed: bool = False) -> float:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
-                raise ValueError(f"{name} must be a real number, got {v!r}")
-            v = float(v)
-            ok = math.isfinite(v) and v > 0.0
-            if upper is not None:
-                ok = ok and (v <= upper if closed else v < upper)
-            if not ok:
-                rng = f"(0, {upper}{']' if closed else ')'}" if upper is not None else "> 0"
-                raise ValueError(f"{name} must be finite and in {rng}, got {v!r}")
-            return v
+    def _hyper_parameter_vector(self) -> np.ndarray:
+        """The scalar hyper-parameters, validated, as the kernels' ``hp`` (N_HP,)."""
+        hp = np.empty(_k.N_HP)
+        for name, index, upper, closed in _POSITIVE_SCALARS:
+            hp[index] = _positive_real(getattr(self, name), name, upper=upper, closed=closed)
+        hp[_k.HP_PENALTY] = _non_negative_real(self.penalty, "penalty")
+        return hp
 
-        w_gen = positive("w_gen", upper=1.0)
-        w_prune = positive("w_prune")
-        meta_rate = positive("meta_rate")
-        init_s2 = positive("init_S2")
-        add_threshold = positive("add_threshold")
-        init_lambda = positive("init_lambda", upper=1.0, closed=True)
-        final_lambda = positive("final_lambda", upper=1.0, closed=True)
-        tau_lambda = positive("tau_lambda", upper=1.0, closed=True)
-        p = self.penalty
-        if isinstance(p, bool) or not isinstance(p, (int, float, np.floating, np.integer)):
-            raise ValueError(f"penalty must be a real number, got {p!r}")
-        if not (math.isfinite(float(p)) and float(p) >= 0.0):
-            raise ValueError(f"penalty must be finite and >= 0, got {p!r}")
+    def _flag_vector(self) -> np.ndarray:
+        """The switches and the kernel, validated, as the kernels' ``flags`` (N_F,) int64."""
         for name in ("diag_only", "update_D", "meta"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.kernel not in _KERNELS:
             raise ValueError(f"kernel must be one of {sorted(_KERNELS)}, got {self.kernel!r}")
+        flags = np.zeros(_k.N_F, dtype=np.int64)
+        flags[_k.F_DIAG] = int(bool(self.diag_only))
+        flags[_k.F_META] = int(bool(self.meta))
+        flags[_k.F_UPDATE_D] = int(bool(self.update_D))
+        flags[_k.F_KERNEL] = _KERNELS[self.kernel]
+        return flags
 
-        init_d = self._square("init_D", n)
+    def _initial_matrices(self) -> np.ndarray:
+        """init_D, its factor M and init_alpha, validated: the kernels' ``init`` (3, n, n)."""
+        init_d, init_m = self._initial_metric()
+        init_alpha = self._square("init_alpha", self.n_in, scalar_is_identity=False)
+        if np.any(init_alpha <= 0.0):
+            raise ValueError("init_alpha must be > 0")
+        return np.ascontiguousarray(np.stack([init_d, init_m, init_alpha]))
+
+    def _initial_metric(self) -> tuple[np.ndarray, np.ndarray]:
+        """init_D (n, n) and its upper-triangular factor M with D = MᵀM (n, n)."""
+        n = self.n_in
+        init_d = self._square("init_D", n, scalar_is_identity=True)
         if not np.allclose(init_d, init_d.T, rtol=0.0, atol=0.0):
             raise ValueError("init_D must be symmetric")
         if self.diag_only and np.any(init_d[~np.eye(n, dtype=bool)] != 0.0):
@@ -279,36 +337,16 @@ class LWPR:
             chol = np.linalg.cholesky(init_d)
         except np.linalg.LinAlgError as exc:
             raise ValueError("init_D must be positive definite") from exc
-        init_m = np.ascontiguousarray(chol.T)  # upper triangular, D = MᵀM
         if self.diag_only:
-            init_m = np.diag(np.sqrt(np.diag(init_d)))
-        init_alpha = self._square("init_alpha", n)
-        if np.any(init_alpha <= 0.0):
-            raise ValueError("init_alpha must be > 0")
+            return init_d, np.diag(np.sqrt(np.diag(init_d)))
+        return init_d, np.ascontiguousarray(chol.T)
 
-        self._norm_in = self._norm("norm_in", n)
-        self._norm_out = self._norm("norm_out", self.n_out)
-        self._hp = np.empty(_k.N_HP)
-        self._hp[_k.HP_W_GEN] = w_gen
-        self._hp[_k.HP_W_PRUNE] = w_prune
-        self._hp[_k.HP_INIT_LAMBDA] = init_lambda
-        self._hp[_k.HP_FINAL_LAMBDA] = final_lambda
-        self._hp[_k.HP_TAU_LAMBDA] = tau_lambda
-        self._hp[_k.HP_PENALTY] = float(p)
-        self._hp[_k.HP_META_RATE] = meta_rate
-        self._hp[_k.HP_INIT_S2] = init_s2
-        self._hp[_k.HP_ADD_THRESHOLD] = add_threshold
-        self._flags = np.zeros(_k.N_F, dtype=np.int64)
-        self._flags[_k.F_DIAG] = int(bool(self.diag_only))
-        self._flags[_k.F_META] = int(bool(self.meta))
-        self._flags[_k.F_UPDATE_D] = int(bool(self.update_D))
-        self._flags[_k.F_KERNEL] = _KERNELS[self.kernel]
-        self._init = np.ascontiguousarray(np.stack([init_d, init_m, init_alpha]))
-
-    def _square(self, name: str, n: int) -> np.ndarray:
+    def _square(self, name: str, n: int, *, scalar_is_identity: bool) -> np.ndarray:
+        """Parameter ``name`` as an (n, n) array; a scalar s means s·I or, without
+        ``scalar_is_identity``, every element s."""
         arr = _as_float_array(getattr(self, name), name)
         if arr.ndim == 0:
-            arr = float(arr) * np.eye(n) if name == "init_D" else np.full((n, n), float(arr))
+            arr = float(arr) * np.eye(n) if scalar_is_identity else np.full((n, n), float(arr))
         if arr.shape != (n, n):
             raise ValueError(f"{name} must be a scalar or of shape ({n}, {n}), got {arr.shape}")
         _check_finite(arr, name)
@@ -430,9 +468,8 @@ class LWPR:
             start = 0
             while True:
                 stop, n_rf, n_pr = _k.update_submodel(
-                    xn, yd, start, sub.n_rf, sub.rf_mat, sub.rf_pmat, sub.rf_pvec, sub.rf_vec,
-                    sub.rf_scal, sub.rf_int, hp, flags, init,
-                )  # fmt: skip
+                    xn, yd, start, sub.n_rf, sub.arrays(), hp, flags, init
+                )
                 sub.n_rf = n_rf
                 sub.n_pruned += n_pr
                 if stop >= n_samples:
@@ -481,8 +518,7 @@ class LWPR:
                 if sub.n_rf == 0:
                     continue
                 _k.predict_submodel(
-                    xn, sub.n_rf, sub.rf_mat, sub.rf_pmat, sub.rf_pvec, sub.rf_vec,
-                    sub.rf_scal, sub.rf_int, self._flags, cutoff, bool(return_std),
+                    xn, sub.n_rf, sub.arrays(), self._flags, cutoff, bool(return_std),
                     out[d], conf[d], wmax,
                 )  # fmt: skip
         y = np.multiply(out.T, self._norm_out, order="C")
@@ -520,9 +556,8 @@ class LWPR:
                 if sub.n_rf == 0:
                     continue
                 _k.predict_jacobian_submodel(
-                    xn, sub.n_rf, sub.rf_mat, sub.rf_pmat, sub.rf_pvec, sub.rf_vec,
-                    sub.rf_scal, sub.rf_int, self._flags, cutoff, out[d], jac[d],
-                )  # fmt: skip
+                    xn, sub.n_rf, sub.arrays(), self._flags, cutoff, out[d], jac[d]
+                )
         y = np.multiply(out.T, self._norm_out, order="C")
         J = np.transpose(jac, (1, 0, 2)) * (self._norm_out[:, None] / self._norm_in[None, :])
         J = np.ascontiguousarray(J)

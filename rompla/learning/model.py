@@ -62,7 +62,7 @@ class ForwardModel(Protocol):
 
 def model_size(model: ForwardModel) -> int:
     """Receptive fields of a learned model; 0 for a model without them (a true model)."""
-    return int(getattr(model, "n_receptive_fields", 0))
+    return int(getattr(model, "total_receptive_fields", 0))
 
 
 def predict_held(
@@ -310,7 +310,7 @@ class LWPRModel:
         )
 
     @property
-    def n_receptive_fields(self) -> int:
+    def total_receptive_fields(self) -> int:
         """Total receptive fields over all outputs (0 before any data)."""
         return 0 if self.lwpr_ is None else int(sum(self.lwpr_.n_receptive_fields_))
 
