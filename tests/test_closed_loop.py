@@ -320,3 +320,67 @@ def test_phase1_alone_then_resume_goes_on_to_phase2(mountain_car_run, tmp_path):
     for key in ("success", "phase1_iterations", "phase2_episodes", "real_interaction_s"):
         assert resumed[key] == uninterrupted[key], key
     assert resumed["phase2_episodes"] > 0
+
+
+class _ProtocolOnly:
+    """The mountain car behind the plant protocol and nothing else (no noise, no wrap)."""
+
+    def __init__(self):
+        self._car = rompla.MountainCarPlant()
+        for name in ("state_names", "action_names", "periodic", "dt"):
+            setattr(self, name, getattr(self._car, name))
+        for name in ("state_low", "state_high", "action_low", "action_high"):
+            setattr(self, name, getattr(self._car, name).copy())
+
+    state_dim = property(lambda self: self._car.state_dim)
+    action_dim = property(lambda self: self._car.action_dim)
+    state = property(lambda self: self._car.state)
+
+    def reset(self, state=None, *, seed=None):
+        return self._car.reset(state, seed=seed)
+
+    def step(self, action):
+        return self._car.step(action)
+
+    def rollout(self, states, actions):
+        return self._car.rollout(states, actions)
+
+    def is_valid(self, states):
+        return self._car.is_valid(states)
+
+
+def test_a_plant_of_the_protocol_alone_learns_like_the_built_in_one(mountain_car_run, tmp_path):
+    whole, _ = mountain_car_run
+    plant = _ProtocolOnly()
+    assert isinstance(plant, rompla.Plant) and not hasattr(plant, "set_noise")
+    _, task = rompla.make("mountain-car")
+    result = learn(plant, task, seed=0, out_dir=tmp_path)
+    assert result.summary["phase2_episodes"] > 0
+    uninterrupted = json.loads((whole / "summary.json").read_text())
+    for key in ("success", "phase1_iterations", "phase2_episodes", "real_interaction_s"):
+        assert result.summary[key] == uninterrupted[key], key
+    with pytest.raises(ValueError, match="set_noise"):
+        ClosedLoopLearner(
+            plant, task, result.controller, config=Phase2Config(learning_noise=0.1), rng=0
+        )
+
+
+def test_learning_noise_is_switched_off_after_each_episode():
+    plant, task, controller = _mc_reference_controller()
+    own = ProcessNoise(force_std=0.01)
+    plant.set_noise(own)
+    config = Phase2Config(max_episodes=1, episode_seconds=5.0, learning_noise=0.2)
+    during, after = [], []
+    act = controller.act
+
+    def watched(state):
+        during.append(plant.noise.force_std)
+        return act(state)
+
+    controller.act = watched
+    learner = ClosedLoopLearner(
+        plant, task, controller, config=config, rng=0, callback=lambda *_: after.append(plant.noise)
+    )
+    learner.run()
+    assert len(during) == round(5.0 / plant.dt) and set(during) == {0.2}  # on while learning
+    assert after == [own] and plant.noise == own  # ... and the plant's own noise back after

@@ -5,7 +5,10 @@ import pytest
 
 gymnasium = pytest.importorskip("gymnasium")
 
+import rompla  # noqa: E402
 from rompla import KiPLAConfig, Plant, ProcessNoise, Task, learn_phase1  # noqa: E402
+from rompla.phases.episodes import run_episode  # noqa: E402
+from rompla.phases.kipla import execute_open_loop  # noqa: E402
 from rompla.plants.gymnasium_env import GymnasiumPlant  # noqa: E402
 from rompla.plants.mountain_car import MountainCarPlant  # noqa: E402
 
@@ -145,7 +148,7 @@ def test_rollout_equals_stepping_and_keeps_the_state(pendulum, rng):
         np.testing.assert_array_equal(rolled, [start] + [pendulum.step(a)[0] for a in actions])
 
 
-def test_terminated_steps_are_invalid_until_reset():
+def test_termination_ends_the_run_and_later_steps_are_invalid():
     plant = GymnasiumPlant("MountainCarContinuous-v0", dt=1.0)
     reference = MountainCarPlant()
     start = np.array([0.44, 0.05])  # one full-throttle step from the goal at 0.45
@@ -153,11 +156,30 @@ def test_terminated_steps_are_invalid_until_reset():
     state, valid = plant.step([1.0])
     # MountainCarContinuous stores its state in float32.
     np.testing.assert_allclose(state, reference.transition(start, np.array([1.0])), atol=1e-6)
-    assert not valid and not plant.step([0.0])[1]
+    assert valid and plant.ended  # the terminating transition is real
+    assert not plant.step([0.0])[1]
     plant.reset([-0.5, 0.0])
-    assert plant.step([0.0])[1]
+    assert not plant.ended and plant.step([0.0])[1]
     _, alive = plant.rollout(start, np.ones((3, 1)))
-    np.testing.assert_array_equal(alive, [[True, False, False, False]])
+    np.testing.assert_array_equal(alive, [[True, True, False, False]])
+
+
+def test_an_env_that_terminates_at_its_goal_reaches_it():
+    """An open-loop execution and an episode stop at the termination, valid and in the goal."""
+    plant = GymnasiumPlant("MountainCarContinuous-v0", dt=1.0)
+    _, task = rompla.make("mountain-car")  # goal: position in [0.45, 0.6]
+    start = np.array([0.40, 0.04])
+    execution = execute_open_loop(plant, start, np.ones((10, 1)))
+    assert execution.valid and execution.n_steps < 10
+    assert task.is_goal(execution.states[-1]) and not task.is_goal(execution.states[-2])
+
+    class FullThrottle:
+        def act(self, state):
+            return np.ones(1)
+
+    record = run_episode(FullThrottle(), plant, task, seconds=10.0, start=start)
+    assert record.reached_goal and record.valid and record.success
+    assert len(record.actions) == execution.n_steps
 
 
 def test_missing_dt_is_asked_for():

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -123,6 +124,11 @@ class ClosedLoopLearner:
     ) -> None:
         self.plant, self.task, self.controller = plant, task, controller
         self.config = config or Phase2Config()
+        if self.config.learning_noise > 0 and not hasattr(plant, "set_noise"):
+            raise ValueError(
+                "Phase2Config.learning_noise > 0 needs a plant with set_noise(ProcessNoise) "
+                f"(as rompla's plants have); {type(plant).__name__} has none: use 0"
+            )
         self.rng = as_rng(rng)
         self.callback = callback
         self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
@@ -156,13 +162,13 @@ class ClosedLoopLearner:
     def episode(self) -> EpisodeSummary:
         """One closed-loop episode, then the model learns its transitions."""
         noise_seed = int(self.rng.integers(2**31))
-        self.plant.set_noise(ProcessNoise(force_std=self.config.learning_noise))
-        self.plant.reset(self.task.start, seed=noise_seed)
-        start = time.perf_counter()
-        record = run_episode(
-            self.controller, self.plant, self.task, seconds=self.config.episode_seconds
-        )
-        control_s = time.perf_counter() - start
+        with _learning_noise(self.plant, self.config.learning_noise):
+            self.plant.reset(self.task.start, seed=noise_seed)
+            start = time.perf_counter()
+            record = run_episode(
+                self.controller, self.plant, self.task, seconds=self.config.episode_seconds
+            )
+            control_s = time.perf_counter() - start
         learn_from_run(
             self.model,
             self.data,
@@ -267,3 +273,21 @@ class ClosedLoopLearner:
         learner.history = [EpisodeSummary(**e) for e in saved.payload["history"]]
         learner.data = TransitionBuffer.from_arrays(saved.arrays)
         return learner
+
+
+@contextmanager
+def _learning_noise(plant: Plant, force_std: float) -> Iterator[None]:
+    """The plant under the learning noise for one episode, its own noise restored afterwards.
+
+    Noise is optional in the plant interface: a plant without ``set_noise`` runs as it is
+    (``ClosedLoopLearner`` refuses a learning noise for it).
+    """
+    if not hasattr(plant, "set_noise"):
+        yield
+        return
+    own = plant.noise
+    plant.set_noise(ProcessNoise(force_std=force_std))
+    try:
+        yield
+    finally:
+        plant.set_noise(own)

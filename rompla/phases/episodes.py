@@ -11,7 +11,7 @@ import numpy as np
 from rompla.control.controller import Controller
 from rompla.plants.base import Plant
 from rompla.tasks.task import Task
-from rompla.utils import as_rng
+from rompla.utils import as_rng, wrap_angles
 
 __all__ = ["EpisodeRecord", "evaluate", "run_episode"]
 
@@ -66,7 +66,8 @@ def run_episode(
         plant: the plant (its noise applies).
         task: goal region, metric, and what must hold after the goal is reached
             (:attr:`~rompla.tasks.task.Task.hold`).
-        seconds: episode length; stops early when the state leaves the valid region.
+        seconds: episode length; stops early when the state leaves the valid region or the
+            plant ends the run by itself (``plant.ended``; complete, if valid).
         start: start state (default ``task.start``).
 
     Returns:
@@ -89,7 +90,7 @@ def run_episode(
         state, valid = plant.step(action)
         states.append(state)
         actions.append(np.asarray(action, float))
-        if not valid:
+        if not valid or getattr(plant, "ended", False):
             break
     states_a = np.asarray(states)
     ref_a = np.asarray(ref_states, float)
@@ -102,7 +103,7 @@ def run_episode(
     if reached and task.hold.seconds is not None:
         held = slice(first, first + round(task.hold.seconds / plant.dt) + 1)
     balanced = bool(reached and np.all(task.holds(states_a[held])))
-    complete = valid and len(actions) == steps
+    complete = valid and (len(actions) == steps or getattr(plant, "ended", False))
     return EpisodeRecord(
         times=plant.dt * np.arange(len(states_a)),
         states=states_a,
@@ -150,7 +151,9 @@ def evaluate(
         plant = make_plant(int(rng.integers(2**31)))
         start = task.start.copy()
         if start_noise is not None:
-            start = plant.wrap(start + rng.normal(0.0, 1.0, start.shape) * start_noise)
+            start = wrap_angles(
+                start + rng.normal(0.0, 1.0, start.shape) * start_noise, plant.periodic
+            )
             start = np.clip(start, plant.state_low, plant.state_high)
         t0 = time.perf_counter()
         record = run_episode(controller, plant, task, seconds=seconds, start=start)

@@ -104,13 +104,14 @@ class Execution:
 
 
 def execute_open_loop(plant: Plant, start: np.ndarray, actions: np.ndarray) -> Execution:
-    """Apply ``actions`` (T, nu) from ``start`` until they end or the plant becomes invalid."""
+    """Apply ``actions`` (T, nu) from ``start`` until they end, the plant becomes invalid or
+    it ends the run by itself (``plant.ended``, e.g. an environment terminated at its goal)."""
     states = [plant.reset(start)]
     valid = True
     for action in actions:
         state, valid = plant.step(action)
         states.append(state)
-        if not valid:
+        if not valid or getattr(plant, "ended", False):
             break
     return Execution(np.array(states), np.asarray(actions)[: len(states) - 1], valid)
 

@@ -53,6 +53,10 @@ class Plant(Protocol):
         action_names: names of the action dimensions.
         action_low, action_high: arrays of shape (nu,), the action bounds.
         dt: control period in seconds (one ``step``).
+
+    Two capabilities are optional, and used when a plant has them (:class:`PlantBase` has
+    both): ``noise`` and ``set_noise(ProcessNoise | None)``, for phase 2's learning noise;
+    ``ended``, True once the system ended the run by itself (an episode stops there).
     """
 
     state_names: tuple[str, ...]
@@ -232,6 +236,12 @@ class PlantBase:
         states = np.asarray(states, dtype=float)
         return np.all((states >= self.state_low) & (states <= self.state_high), axis=-1)
 
+    @property
+    def ended(self) -> bool:
+        """The system ended the run by itself (an environment's termination, e.g. at its goal):
+        further steps are invalid until the next ``reset``."""
+        return not self._alive()
+
     def wrap(self, states: np.ndarray) -> np.ndarray:
         """States with their periodic dimensions wrapped into [-pi, pi)."""
         return wrap_angles(states, self.periodic)
@@ -274,7 +284,8 @@ class PlantBase:
 
         Returns:
             ``(state, valid)``: the next state, shape (nx,), and whether it is in the valid
-            region (False once the cart-pole touches the end of its rail).
+            region (False once the cart-pole touches the end of its rail) and the run had not
+            ended before this step (:attr:`ended`): the step that ends it is a real transition.
         """
         action = self.check_actions(action)
         if action.ndim != 1:
@@ -286,12 +297,13 @@ class PlantBase:
             if self.noise.force_std > 0
             else None
         )
+        alive = self._alive()
         self._advance(self.clip_actions(action), disturbance)
         if np.any(self._state_std > 0):
             noisy = self._get_state() + self._rng.normal(0.0, 1.0, self.state_dim) * self._state_std
             self._set_state(self.wrap(np.clip(noisy, self.state_low, self.state_high)))
         state = self._get_state()
-        return state, bool(self.is_valid(state)) and self._alive()
+        return state, bool(self.is_valid(state)) and alive
 
     def rollout(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Noise-free open-loop rollouts from many start states.
@@ -302,8 +314,8 @@ class PlantBase:
 
         Returns:
             ``(trajectories, valid)`` of shapes (N, T+1, nx) and (N, T+1); ``valid[i, t]`` is
-            False from the first invalid (or, for an environment, terminated) state of rollout
-            ``i`` on.
+            False from the first invalid state of rollout ``i`` on, or from the state after
+            the one at which an environment ended the run (terminated).
         """
         starts, controls = self._check_rollout_args(states, actions)
         trajectories, alive = self._rollout(starts, self.clip_actions(controls))
@@ -336,9 +348,9 @@ class PlantBase:
                 self._start_run(self.wrap(start))
                 out[i, 0] = self._get_state()
                 for t, action in enumerate(seq):
+                    alive[i, t + 1] = self._alive()
                     self._advance(action, None)
                     out[i, t + 1] = self._get_state()
-                    alive[i, t + 1] = self._alive()
         finally:
             self.set_noise(saved_noise)
             self._rng = saved_rng

@@ -21,6 +21,7 @@ import numpy as np
 from rompla.plants.base import ProcessNoise
 from rompla.plants.mujoco_plant import MujocoPlant, StateVariable
 from rompla.tasks.task import Task
+from rompla.utils import wrap_angles
 
 __all__ = ["PREFIX", "SUITE_GOALS", "DmControlPlant", "SuiteGoal", "make_suite", "suite_score"]
 
@@ -227,7 +228,7 @@ def suite_score(controller, plant: DmControlPlant, *, episodes: int = 10, seed: 
         controller.reset()
         total, n = 0.0, 0
         while not step.last():
-            action = controller.act(plant.wrap(plant.state_of(env.physics)))
+            action = controller.act(wrap_angles(plant.state_of(env.physics), plant.periodic))
             step = env.step(action)
             total += float(step.reward)
             n += 1

@@ -15,8 +15,9 @@ Where the state comes from:
   a given state, so only ``reset()`` / ``reset(seed=...)`` (the env's own start) work, and it
   has no ``rollout`` and no state noise.
 
-Outside MuJoCo, a step after which the env reports ``terminated`` is invalid, and so is every
-step after it until the next reset (MountainCarContinuous terminates at its goal).
+Outside MuJoCo, the step after which the env reports ``terminated`` is valid (its transition is
+real: MountainCarContinuous terminates at its goal), the plant has then ``ended`` and every step
+after it is invalid until the next reset; open-loop executions and episodes stop there.
 
 The plant talks to ``env.unwrapped`` only: a plant steps far more often than one episode lasts and
 jumps between states, so ``TimeLimit``, ``OrderEnforcing`` and ``PassiveEnvChecker`` are
