@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import argparse
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 import rompla
+from rompla.phases.settings import derive_settings
 from rompla.viz import NullLogger
 
 PENDULUM = """
@@ -65,14 +67,10 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         plant, task = pendulum(Path(tmp) / "pendulum.xml")
-        model = rompla.LWPRModel.for_task(plant, task, init_D=5.0, w_gen=0.2)
-        config = rompla.KiPLAConfig(
-            max_iterations=args.iterations,
-            replay_passes=1,
-            planner=rompla.BlindRRTConfig(
-                hold_steps=2, max_nodes=2000, goal_bias=0.2, goal_region=True
-            ),
-        )
+        # The settings follow from the model and the task: nothing here is tuned for it.
+        settings = derive_settings(plant, task)
+        kipla_config = replace(settings.kipla, max_iterations=args.iterations)
+        settings = replace(settings, kipla=kipla_config)
         logger = NullLogger()
         if args.record or args.spawn:
             from rompla.viz.rerun_logger import RerunLogger
@@ -80,7 +78,7 @@ def main(argv: list[str] | None = None) -> dict:
             logger = RerunLogger("rompla-pendulum", save_path=args.record, spawn=args.spawn)
         try:
             kipla = rompla.learn_phase1(
-                plant, task, model=model, config=config, seed=args.seed, logger=logger
+                plant, task, settings=settings, seed=args.seed, logger=logger
             )
         finally:
             logger.close()

@@ -14,7 +14,7 @@ import argparse
 from dataclasses import replace
 
 import rompla
-from rompla.phases.presets import preset
+from rompla.phases.settings import derive_settings
 from rompla.viz import NullLogger
 
 
@@ -30,12 +30,11 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
 
     plant, task = rompla.make("cartpole-swingup")
-    settings = preset(task.name)
-    phase1, phase2 = settings.kipla, settings.phase2
+    settings = derive_settings(plant, task)
     if args.iterations:
-        phase1 = replace(phase1, max_iterations=args.iterations)
+        settings = replace(settings, kipla=replace(settings.kipla, max_iterations=args.iterations))
     if args.episodes:
-        phase2 = replace(phase2, max_episodes=args.episodes)
+        settings = replace(settings, phase2=replace(settings.phase2, max_episodes=args.episodes))
     if args.record or args.spawn:
         from rompla.viz.rerun_logger import RerunLogger
 
@@ -46,8 +45,7 @@ def main(argv: list[str] | None = None) -> dict:
         result = rompla.learn(
             plant,
             task,
-            phase1=phase1,
-            phase2=phase2,
+            settings=settings,
             seed=args.seed,
             out_dir=args.out,
             logger=logger,

@@ -17,6 +17,7 @@ from rompla.phases.closed_loop import ClosedLoopLearner, Phase2Config
 from rompla.phases.episodes import evaluate, run_episode
 from rompla.phases.kipla import KiPLA, KiPLAConfig
 from rompla.phases.pipeline import learn, learn_phase1, load_model, new_model
+from rompla.phases.settings import Settings, derive_settings, load_settings
 from rompla.planning.blind_rrt import BlindRRT, BlindRRTConfig
 from rompla.plants.base import Plant, ProcessNoise
 from rompla.plants.cartpole import CartPoleEquations, CartPoleParams, cartpole_plant, cartpole_rate
@@ -55,17 +56,20 @@ __all__ = [
     "Phase2Config",
     "Plant",
     "ProcessNoise",
+    "Settings",
     "StateVariable",
     "SuiteGoal",
     "Task",
     "TrueModel",
     "cartpole_plant",
     "cartpole_rate",
+    "derive_settings",
     "evaluate",
     "learn",
     "learn_phase1",
     "load_controller",
     "load_model",
+    "load_settings",
     "make",
     "make_suite",
     "model_path",

@@ -101,34 +101,82 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+# The MJCF of a run on one's own model is kept in the run folder, for `rompla eval DIR`.
+PLANT_FILE = "plant.xml"
+
+
+def _is_suite_plant(plant: object) -> bool:
+    # dm_control is imported only when the plant may be one of its tasks.
+    if "dm_control" not in sys.modules:
+        return False
+    from rompla.plants.dmc import DmControlPlant
+
+    return isinstance(plant, DmControlPlant)
+
+
+def _plant_and_task(args: argparse.Namespace):
+    """The built-in task's plant and task, or an MJCF plant with its task file (and the task
+    file's settings table), the MJCF copied into the run folder."""
+    from rompla.plants.mujoco_plant import MujocoPlant
+    from rompla.tasks.registry import make
+    from rompla.tasks.task_file import load_task
+
+    if not args.task.endswith(".xml"):
+        if args.task_file:
+            raise ValueError("--task FILE goes with an MJCF model, not a built-in task")
+        return (*make(args.task), None)
+    if not args.task_file:
+        raise ValueError(f"an MJCF model ({args.task}) needs its task: --task FILE.toml")
+    plant = MujocoPlant(args.task)
+    task, settings = load_task(args.task_file, plant)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / PLANT_FILE).write_text(Path(args.task).read_text())
+    return plant, task, settings
+
+
 def _cmd_learn(args: argparse.Namespace) -> int:
     """Learn a task from scratch (or from a saved model) and write the results to DIR."""
     from dataclasses import replace
 
     from rompla.phases.pipeline import learn, learn_phase1, load_model, new_model
-    from rompla.phases.presets import preset
-    from rompla.tasks.registry import make
+    from rompla.phases.settings import Settings, derive_settings, load_settings
 
-    plant, task = make(args.task)
-    config = preset(task.name).kipla
+    plant, task, task_settings = _plant_and_task(args)
+    derived = derive_settings(plant, task)
+    if task_settings is not None:
+        derived = Settings.from_dict(task_settings, base=derived)
+    written = Path(args.out) / "settings.json"
+    if args.settings:
+        settings = load_settings(args.settings, base=derived)
+    elif args.resume and written.is_file():
+        settings = load_settings(written)  # a resumed run goes on with its own settings
+    else:
+        settings = derived
     if args.max_iterations is not None:
-        config = replace(config, max_iterations=args.max_iterations)
+        kipla_config = replace(settings.kipla, max_iterations=args.max_iterations)
+        settings = replace(settings, kipla=kipla_config)
     if args.model:
         model = load_model(args.model)
     else:
-        model = new_model(plant, task, plain=args.plain_model)
+        model = new_model(plant, task, settings=settings, plain=args.plain_model)
     options = dict(
-        model=model, seed=args.seed, out_dir=args.out, resume=args.resume, progress=not args.quiet
+        model=model,
+        settings=settings,
+        seed=args.seed,
+        out_dir=args.out,
+        resume=args.resume,
+        progress=not args.quiet,
     )
     logger = _logger(args, f"rompla-learn-{args.task}")
     try:
         if args.phase == "1":
-            kipla = learn_phase1(plant, task, config=config, logger=logger, **options)
+            kipla = learn_phase1(plant, task, logger=logger, **options)
             summary = {**kipla.summary(), "phase1_iterations": len(kipla.history)}
         else:
-            result = learn(plant, task, phase1=config, logger=logger, **options)
+            result = learn(plant, task, logger=logger, **options)
             summary = result.summary
-            if task.name.startswith("dmc:") and result.controller is not None:
+            if _is_suite_plant(plant) and result.controller is not None:
                 _score_suite(result, plant, args)
     finally:
         logger.close()
@@ -164,13 +212,18 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from rompla.control.controller import load_controller
     from rompla.phases.episodes import evaluate
     from rompla.plants.base import ProcessNoise
+    from rompla.plants.mujoco_plant import MujocoPlant
     from rompla.tasks.registry import make
 
     controller = load_controller(args.run_dir)
     name = controller.task.name
+    mjcf = Path(args.run_dir) / PLANT_FILE
 
     def make_plant(seed: int):
-        return make(name, noise=ProcessNoise(force_std=args.noise), rng=seed)[0]
+        noise = ProcessNoise(force_std=args.noise)
+        if mjcf.is_file():
+            return MujocoPlant(mjcf, noise=noise, rng=seed)
+        return make(name, noise=noise, rng=seed)[0]
 
     start_noise = None if args.start_noise == 0 else args.start_noise * controller.task.tolerance
     result = evaluate(
@@ -215,6 +268,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             seeds=args.seeds or 10,
             max_iterations=args.max_iterations,
         )
+    elif args.what == "generality":
+        from rompla.bench import generality as bench
+
+        result = bench.run(
+            seed=args.bench_seed,
+            per_kind=args.per_kind,
+            episodes=args.episodes if args.episodes is not None else 50,
+            workers=args.workers,
+        )
     elif args.what == "closed-loop":
         from rompla.bench import closed_loop as bench
 
@@ -222,7 +284,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             task=args.task or "cartpole-swingup",
             seeds=args.seeds or 3,
             first_seed=args.first_seed,
-            episodes=args.episodes,
+            episodes=args.episodes if args.episodes is not None else 100,
         )
     else:
         from rompla.bench import planner as bench
@@ -266,7 +328,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "learn", help="learn a task from scratch: phase 1 (KiPLA), phase 2 (GAL-MPC)"
     )
-    p.add_argument("task", help="task name, e.g. cartpole-swingup")
+    p.add_argument(
+        "task", help="task name, e.g. cartpole-swingup, or an MJCF file (with --task FILE)"
+    )
+    p.add_argument(
+        "--task",
+        dest="task_file",
+        metavar="FILE",
+        help="the TOML task file of an MJCF model (see rompla/tasks/task_file.py)",
+    )
     p.add_argument("--phase", choices=["1", "all"], default="all", help="phase 1 only, or both")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
@@ -278,11 +348,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="dmc:* tasks: suite episodes the learned controller is scored on",
     )
     p.add_argument("--model", metavar="DIR", help="start from the model learned in another run")
+    p.add_argument(
+        "--settings",
+        metavar="FILE",
+        help="settings (.json or .toml, the layout of DIR/settings.json) instead of the ones "
+        "derived from the plant and the task",
+    )
     p.add_argument("--max-iterations", type=int, help="override the phase-1 iteration budget")
     p.add_argument(
         "--plain-model",
         action="store_true",
-        help="the paper's plain LWPR model (all rates from all inputs), not the preset's",
+        help="the paper's plain LWPR model (all rates from all inputs), without the structure "
+        "derived from the MJCF",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_recording(p)
@@ -308,8 +385,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="where to write the PNGs (default: DIR)")
     p.set_defaults(run=_cmd_plot)
 
-    p = sub.add_parser("bench", help="benchmarks: plant, lwpr, kipla, planner, closed-loop")
-    p.add_argument("what", choices=["plant", "lwpr", "kipla", "planner", "closed-loop"])
+    p = sub.add_parser(
+        "bench", help="benchmarks: plant, lwpr, kipla, planner, closed-loop, generality"
+    )
+    p.add_argument(
+        "what", choices=["plant", "lwpr", "kipla", "planner", "closed-loop", "generality"]
+    )
     p.add_argument("--task", help="task to measure (plant, kipla; default cartpole-swingup)")
     p.add_argument("--seeds", type=int, help="seeds (lwpr: 5, kipla: 10)")
     p.add_argument("--max-iterations", type=int, help="kipla: override the iteration budget")
@@ -318,9 +399,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--episodes",
         type=int,
-        default=100,
-        help="closed-loop: evaluation episodes per noise level and mode",
+        help="evaluation episodes (closed-loop: per noise level and mode, 100; generality: 50)",
     )
+    p.add_argument("--bench-seed", type=int, default=2026, help="generality: the draws' seed")
+    p.add_argument("--per-kind", type=int, default=10, help="generality: systems of each kind")
+    p.add_argument("--workers", type=int, default=2, help="generality: processes")
     p.add_argument("--time-limit", type=float, default=10.0, help="planner: seconds per trial")
     p.add_argument(
         "--ompl-planners",

@@ -16,7 +16,7 @@ from rompla.learning.model import LWPRModel, TrueModel
 from rompla.phases.closed_loop import ClosedLoopLearner, Phase2Config
 from rompla.phases.episodes import evaluate
 from rompla.phases.pipeline import learn, load_model
-from rompla.phases.presets import preset
+from rompla.phases.settings import derive_settings
 from rompla.plants.base import ProcessNoise
 
 TIMING = ("wall_s", "act_ms")
@@ -41,7 +41,7 @@ def _mc_reference_controller(seed=0):
     model.update(states, actions, plant.transition(states, actions))
     times = np.arange(3.0)
     reference = np.linspace(task.start, task.goal, 3)
-    config = replace(preset("mountain-car").phase2.mpc, horizon_blocks=4)
+    config = replace(derive_settings(plant, task).phase2.mpc, horizon_blocks=4)
     return (
         plant,
         task,
@@ -297,9 +297,7 @@ def test_a_learned_model_is_reused(mountain_car_run):
     assert reused.model.n_samples_seen > seen
 
 
-def test_presets_cover_task_families():
-    assert preset("cartpole-swingup-right") is preset("cartpole-swingup")
-    assert preset("unknown-task").structure is None
+def test_a_second_goal_for_the_cart_pole():
     _, task = rompla.make("cartpole-swingup-right")
     assert task.goal[3] == 1.0 and task.start[3] == 2.0
 

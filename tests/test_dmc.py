@@ -9,7 +9,7 @@ import pytest
 
 from rompla import make
 from rompla.phases.pipeline import learn_phase1
-from rompla.phases.presets import preset
+from rompla.phases.settings import derive_settings
 from rompla.plants.dmc import DmControlPlant, load_environment, make_suite, suite_score
 
 
@@ -124,8 +124,9 @@ def test_suite_score_sums_the_suites_reward_over_its_episodes(cartpole) -> None:
 
 def test_kipla_learns_the_suite_swingup_from_scratch() -> None:
     plant, task = make("dmc:cartpole-swingup")
-    config = replace(preset(task.name).kipla, max_iterations=40)
-    kipla = learn_phase1(plant, task, config=config, seed=0)
+    settings = derive_settings(plant, task)
+    settings = replace(settings, kipla=replace(settings.kipla, max_iterations=40))
+    kipla = learn_phase1(plant, task, settings=settings, seed=0)
     assert kipla.solved
     assert task.is_goal(kipla.last_execution.states[-1])
     # The run is judged on the suite's own simulator: replay the actions in a fresh environment.

@@ -9,6 +9,7 @@ import rompla  # noqa: E402
 from rompla import KiPLAConfig, Plant, ProcessNoise, Task, learn_phase1  # noqa: E402
 from rompla.phases.episodes import run_episode  # noqa: E402
 from rompla.phases.kipla import execute_open_loop  # noqa: E402
+from rompla.phases.settings import Settings  # noqa: E402
 from rompla.plants.gymnasium_env import GymnasiumPlant  # noqa: E402
 from rompla.plants.mountain_car import MountainCarPlant  # noqa: E402
 
@@ -293,7 +294,8 @@ def test_kipla_learns_the_inverted_pendulum_from_scratch():
         periodic=plant.periodic,
         horizon=2.0,
     )
-    kipla = learn_phase1(plant, task, config=KiPLAConfig(max_iterations=40), seed=0)
+    settings = Settings(kipla=KiPLAConfig(max_iterations=40))  # LWPR's own defaults
+    kipla = learn_phase1(plant, task, settings=settings, seed=0)
     assert kipla.solved
     # Replayed on a fresh environment's own simulator, the learned actions reach the goal.
     env = gymnasium.make("InvertedPendulum-v5").unwrapped

@@ -10,20 +10,24 @@ import rompla
 from rompla.learning.model import LWPRModel, TrueModel
 from rompla.phases.kipla import KiPLA, KiPLAConfig, execute_open_loop
 from rompla.phases.pipeline import learn_phase1
-from rompla.phases.presets import preset
+from rompla.phases.settings import derive_settings
 from rompla.planning.blind_rrt import BlindRRTConfig
 from rompla.plants.mountain_car import MountainCarParams, MountainCarPlant
 
 TIMING = ("planning_s", "learning_s")
 
 
+def _settings():
+    return derive_settings(*rompla.make("mountain-car"))
+
+
 def _config(**kwargs):
-    return replace(preset("mountain-car").kipla, **kwargs)
+    return replace(_settings().kipla, **kwargs)
 
 
 def _new(seed=0, **kwargs):
     plant, task = rompla.make("mountain-car")
-    model = LWPRModel.for_task(plant, task, **preset("mountain-car").lwpr)
+    model = LWPRModel.for_task(plant, task, **_settings().lwpr)
     return KiPLA(plant, task, model, config=_config(**kwargs), rng=seed)
 
 
@@ -136,7 +140,7 @@ def test_resume_after_interruption_equals_an_uninterrupted_run(tmp_path):
         pass
 
     plant, task = rompla.make("mountain-car")
-    model = LWPRModel.for_task(plant, task, **preset("mountain-car").lwpr)
+    model = LWPRModel.for_task(plant, task, **_settings().lwpr)
     broken = KiPLA(
         plant, task, model, config=_config(max_iterations=6), rng=4, checkpoint_dir=tmp_path
     )
@@ -195,7 +199,8 @@ def test_resume_errors(tmp_path):
 
 def test_learn_phase1_writes_phase1_json(tmp_path):
     plant, task = rompla.make("mountain-car")
-    kipla = learn_phase1(plant, task, seed=0, out_dir=tmp_path, config=_config(max_iterations=40))
+    settings = replace(_settings(), kipla=_config(max_iterations=40))
+    kipla = learn_phase1(plant, task, seed=0, out_dir=tmp_path, settings=settings)
     summary = json.loads((tmp_path / "phase1.json").read_text())
     for key in (
         "success",

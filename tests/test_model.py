@@ -83,7 +83,12 @@ def test_untrained_model_predicts_no_change_with_no_confidence(cartpole):
 
 @pytest.mark.parametrize(
     "structure",
-    [None, ModelStructure(inputs=(0, 1), kinematic=((0, 1), (3, 2)))],
+    [
+        None,
+        ModelStructure(
+            inputs=("theta", "theta_dot"), kinematic=(("theta", "theta_dot"), ("x", "x_dot"))
+        ),
+    ],
     ids=["paper", "structured"],
 )
 def test_learns_cartpole_transitions(cart_data, structure):
@@ -100,7 +105,9 @@ def test_learns_cartpole_transitions(cart_data, structure):
 
 def test_structure_integrates_positions_and_ignores_dropped_inputs(cart_data):
     plant, task, states, actions, nxt = cart_data
-    structure = ModelStructure(inputs=(0, 1), kinematic=((0, 1), (3, 2)))
+    structure = ModelStructure(
+        inputs=("theta", "theta_dot"), kinematic=(("theta", "theta_dot"), ("x", "x_dot"))
+    )
     model = LWPRModel.for_task(plant, task, structure=structure).update(states, actions, nxt)
     assert model.lwpr_.n_in == 3 and model.lwpr_.n_out == 2
     pred = model.predict_next(states[:20], actions[:20])
@@ -114,7 +121,7 @@ def test_structure_integrates_positions_and_ignores_dropped_inputs(cart_data):
 
 def test_save_load_round_trip(cart_data, tmp_path):
     plant, task, states, actions, nxt = cart_data
-    structure = ModelStructure(kinematic=((0, 1),))
+    structure = ModelStructure(kinematic=(("theta", "theta_dot"),))
     model = LWPRModel.for_task(plant, task, structure=structure, init_D=4.0)
     model.update(states[:500], actions[:500], nxt[:500])
     model.save(tmp_path / "m.npz")
@@ -145,10 +152,16 @@ def test_bad_inputs(cartpole):
         model.update(np.full((2, 4), np.nan), np.zeros((2, 1)), np.zeros((2, 4)))
     with pytest.raises(ValueError, match="next_states"):
         model.update(np.zeros((2, 4)), np.zeros((2, 1)), np.zeros((3, 4)))
-    with pytest.raises(ValueError, match="does not fit"):
-        LWPRModel.for_task(plant, task, structure=ModelStructure(inputs=(7,)))
+    with pytest.raises(ValueError, match="not state names"):
+        LWPRModel.for_task(plant, task, structure=ModelStructure(inputs=("phi",)))
     with pytest.raises(ValueError, match="state_scale"):
-        LWPRModel(state_scale=[1.0, 0.0], action_scale=[1.0], dt=0.1, periodic=[False, False])
+        LWPRModel(
+            state_scale=[1.0, 0.0],
+            action_scale=[1.0],
+            dt=0.1,
+            periodic=[False, False],
+            state_names=("a", "b"),
+        )
 
 
 def test_mountain_car_model_on_the_registry_plant():

@@ -20,7 +20,7 @@ from rompla.control.smoothing import make_reference
 from rompla.phases.closed_loop import ClosedLoopLearner
 from rompla.phases.episodes import evaluate
 from rompla.phases.pipeline import learn
-from rompla.phases.presets import preset
+from rompla.phases.settings import derive_settings
 from rompla.plants.base import ProcessNoise
 from rompla.tasks.registry import make
 
@@ -74,7 +74,7 @@ def run(
         active_K: also rerun phase 2 from the same phase-1 model with this K (None: skip).
     """
     results = []
-    settings = preset(task)
+    settings = derive_settings(*make(task))
     for seed in range(first_seed, first_seed + seeds):
         plant, spec = make(task)
         start = time.perf_counter()

@@ -10,7 +10,7 @@ import numpy as np
 from rompla.learning.model import model_size
 from rompla.phases.kipla import KiPLA
 from rompla.phases.pipeline import new_model
-from rompla.phases.presets import preset
+from rompla.phases.settings import derive_settings
 from rompla.tasks.registry import make
 
 __all__ = ["format_table", "run", "run_seed"]
@@ -21,10 +21,12 @@ def run_seed(
 ) -> dict:
     """One KiPLA run from scratch; returns its figures."""
     plant, task = make(task_name)
-    config = preset(task_name).kipla
+    settings = derive_settings(plant, task)
+    config = settings.kipla
     if max_iterations is not None:
         config = replace(config, max_iterations=max_iterations)
-    kipla = KiPLA(plant, task, new_model(plant, task, plain=plain), config=config, rng=seed)
+    model = new_model(plant, task, settings=settings, plain=plain)
+    kipla = KiPLA(plant, task, model, config=config, rng=seed)
     start = time.perf_counter()
     kipla.run()
     wall = time.perf_counter() - start
@@ -51,10 +53,10 @@ def run(
     plain: bool = True,
     max_iterations: int | None = None,
 ) -> dict:
-    """KiPLA with the task's preset model over ``seeds`` seeds, and (``plain``) the paper's plain
-    model beside it."""
-    variants = {"preset": False}
-    if plain and preset(task).structure is not None:
+    """KiPLA with the derived settings over ``seeds`` seeds, and (``plain``) the paper's plain
+    model beside it when the derived model has structure."""
+    variants = {"derived": False}
+    if plain and derive_settings(*make(task)).structure is not None:
         variants["plain"] = True
     result: dict = {"task": task, "seeds": seeds, "variants": {}}
     for name, is_plain in variants.items():

@@ -175,11 +175,17 @@ class TrueModel:
 
     @classmethod
     def of_plant(cls, plant: object) -> TrueModel:
-        """A plant's own noise-free dynamics, one ``rollout`` step per prediction."""
+        """A plant's own noise-free dynamics: one ``rollout`` step per prediction, and one
+        ``rollout`` of all the periods for a held action (angles wrapped only at the end, which
+        the dynamics do not see)."""
 
         def transition(states: np.ndarray, actions: np.ndarray) -> np.ndarray:
             trajectories, _ = plant.rollout(states, actions[:, None, :])
             return trajectories[:, 1]
+
+        def held(states: np.ndarray, actions: np.ndarray, steps: int) -> np.ndarray:
+            trajectories, _ = plant.rollout(states, np.repeat(actions[:, None, :], steps, axis=1))
+            return np.moveaxis(trajectories[:, 1:], 1, 0)
 
         return cls(
             transition,
@@ -187,6 +193,7 @@ class TrueModel:
             action_dim=plant.action_dim,
             dt=plant.dt,
             periodic=plant.periodic,
+            held=held,
         )
 
     def predict_next(
@@ -211,32 +218,51 @@ class TrueModel:
 
 @dataclass(frozen=True)
 class ModelStructure:
-    """Structure assumed beyond the paper's plain model; the default assumes none.
+    """Structure assumed beyond the paper's plain model, by state names; the default assumes none.
+
+    :func:`rompla.learning.structure.derive_structure` reads it from an MJCF plant.
 
     Attributes:
         inputs: the state dimensions the model sees, besides the action (default: all).
             Dropping, e.g., the cart's position and velocity encodes that the cart-pole's
             accelerations do not depend on where the cart is.
-        kinematic: ``(position, velocity)`` index pairs whose position is not learned but
+        kinematic: ``(position, velocity)`` name pairs whose position is not learned but
             integrated from the velocity, ``p' = p + dt (v + v') / 2`` (exact for constant
             acceleration); only the other dimensions' rates are learned.
     """
 
-    inputs: tuple[int, ...] | None = None
-    kinematic: tuple[tuple[int, int], ...] = ()
+    inputs: tuple[str, ...] | None = None
+    kinematic: tuple[tuple[str, str], ...] = ()
 
-    def learned(self, state_dim: int) -> np.ndarray:
-        """Indices of the learned output dimensions."""
-        integrated = {p for p, _ in self.kinematic}
-        return np.array([i for i in range(state_dim) if i not in integrated], dtype=int)
+    def __post_init__(self) -> None:
+        if self.inputs is not None:
+            object.__setattr__(self, "inputs", tuple(self.inputs))
+        object.__setattr__(self, "kinematic", tuple(tuple(p) for p in self.kinematic))
+        if any(len(pair) != 2 for pair in self.kinematic):
+            raise ValueError(f"ModelStructure.kinematic pairs are (position, velocity): {self}")
 
-    def input_dims(self, state_dim: int) -> np.ndarray:
-        return np.arange(state_dim) if self.inputs is None else np.array(self.inputs, dtype=int)
+    def indices(self, state_names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(inputs, learned, kinematic)`` as indices into ``state_names``: input dimensions
+        (k,), learned output dimensions (m,) and (position, velocity) pairs (p, 2).
 
-    def check(self, state_dim: int) -> None:
-        dims = list(self.input_dims(state_dim)) + [i for pair in self.kinematic for i in pair]
-        if any(not 0 <= i < state_dim for i in dims) or len(self.learned(state_dim)) == 0:
-            raise ValueError(f"ModelStructure {self} does not fit {state_dim} state dimensions")
+        Raises:
+            ValueError: a name that is not a state name, or nothing left to learn.
+        """
+        names = list(state_names)
+        used = [*(self.inputs or ()), *(n for pair in self.kinematic for n in pair)]
+        unknown = [n for n in used if n not in names]
+        if unknown:
+            raise ValueError(f"ModelStructure names {unknown} are not state names {names}")
+        inputs = (
+            np.arange(len(names)) if self.inputs is None else [names.index(n) for n in self.inputs]
+        )
+        kinematic = np.array(
+            [[names.index(p), names.index(v)] for p, v in self.kinematic], dtype=int
+        ).reshape(-1, 2)
+        learned = np.array([i for i in range(len(names)) if i not in kinematic[:, 0]], dtype=int)
+        if learned.size == 0:
+            raise ValueError(f"ModelStructure {self} leaves no state rate to learn")
+        return np.asarray(inputs, dtype=int), learned, kinematic
 
 
 class LWPRModel:
@@ -259,6 +285,7 @@ class LWPRModel:
         action_scale: half-widths of the action box, shape (nu,).
         dt: control period, s.
         periodic: angle dimensions, shape (nx,).
+        state_names: names of the state dimensions (nx,), which ``structure`` refers to.
         structure: assumed structure (default: none, the paper's model).
         lwpr_options: keyword arguments of :class:`~rompla.learning.lwpr.LWPR` (``init_D`` etc.).
     """
@@ -270,6 +297,7 @@ class LWPRModel:
         action_scale: np.ndarray,
         dt: float,
         periodic: np.ndarray,
+        state_names: tuple[str, ...],
         structure: ModelStructure | None = None,
         lwpr_options: dict | None = None,
     ) -> None:
@@ -282,12 +310,14 @@ class LWPRModel:
         self.action_dim = self.action_scale.size
         self.dt = float(dt)
         self.periodic = np.asarray(periodic, bool)
+        self.state_names = tuple(state_names)
+        if len(self.state_names) != self.state_dim:
+            raise ValueError(
+                f"{len(self.state_names)} state names for {self.state_dim} state dimensions"
+            )
         self.structure = structure or ModelStructure()
-        self.structure.check(self.state_dim)
         self.lwpr_options = dict(lwpr_options or {})
-        self._inputs_idx = self.structure.input_dims(self.state_dim)
-        self._learned = self.structure.learned(self.state_dim)
-        self._kin = np.array(self.structure.kinematic, dtype=int).reshape(-1, 2)
+        self._inputs_idx, self._learned, self._kin = self.structure.indices(self.state_names)
         self.lwpr_: LWPR | None = None
 
     @classmethod
@@ -305,6 +335,7 @@ class LWPRModel:
             action_scale=(plant.action_high - plant.action_low) / 2,
             dt=plant.dt,
             periodic=plant.periodic,
+            state_names=plant.state_names,
             structure=structure,
             lwpr_options=lwpr_options,
         )
@@ -371,12 +402,13 @@ class LWPRModel:
         path = Path(path)
         self.lwpr_.save(path)
         meta = {
-            "format_version": 1,
+            "format_version": 2,
             "kind": "LWPRModel",
             "state_scale": self.state_scale.tolist(),
             "action_scale": self.action_scale.tolist(),
             "dt": self.dt,
             "periodic": self.periodic.tolist(),
+            "state_names": list(self.state_names),
             "inputs": None if self.structure.inputs is None else list(self.structure.inputs),
             "kinematic": [list(p) for p in self.structure.kinematic],
             "lwpr_options": {k: _plain(v) for k, v in self.lwpr_options.items()},
@@ -397,8 +429,8 @@ class LWPRModel:
             raise FileNotFoundError(f"LWPRModel settings file not found: {meta_path}")
         try:
             meta = json.loads(meta_path.read_text())
-            if meta.get("kind") != "LWPRModel" or meta.get("format_version") != 1:
-                raise ValueError("not an LWPRModel settings file (format 1)")
+            if meta.get("kind") != "LWPRModel" or meta.get("format_version") != 2:
+                raise ValueError("not an LWPRModel settings file of format 2")
             structure = ModelStructure(
                 inputs=None if meta["inputs"] is None else tuple(meta["inputs"]),
                 kinematic=tuple(tuple(p) for p in meta["kinematic"]),
@@ -408,6 +440,7 @@ class LWPRModel:
                 action_scale=np.array(meta["action_scale"]),
                 dt=meta["dt"],
                 periodic=np.array(meta["periodic"], bool),
+                state_names=tuple(meta["state_names"]),
                 structure=structure,
                 lwpr_options=meta["lwpr_options"],
             )

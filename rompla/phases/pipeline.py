@@ -15,9 +15,9 @@ from rompla.control.controller import Controller
 from rompla.control.smoothing import make_reference
 from rompla.learning.model import ForwardModel, LWPRModel, model_size
 from rompla.persistence import write_json
-from rompla.phases.closed_loop import ClosedLoopLearner, EpisodeSummary, Phase2Config
-from rompla.phases.kipla import IterationRecord, KiPLA, KiPLAConfig
-from rompla.phases.presets import preset
+from rompla.phases.closed_loop import ClosedLoopLearner, EpisodeSummary
+from rompla.phases.kipla import IterationRecord, KiPLA
+from rompla.phases.settings import Settings, derive_settings
 from rompla.plants.base import Plant
 from rompla.tasks.task import Task
 from rompla.viz.logger import Logger, NullLogger
@@ -33,10 +33,13 @@ __all__ = [
 ]
 
 
-def new_model(plant: Plant, task: Task, *, plain: bool = False) -> LWPRModel:
-    """An empty LWPR forward model with the task's preset; ``plain`` drops the preset's
-    structure for the paper's model of all state rates from all inputs."""
-    settings = preset(task.name)
+def new_model(
+    plant: Plant, task: Task, *, settings: Settings | None = None, plain: bool = False
+) -> LWPRModel:
+    """An empty LWPR forward model with the settings' LWPR options and structure (default:
+    :func:`derive_settings`); ``plain`` drops the structure for the paper's model of all state
+    rates from all inputs."""
+    settings = settings or derive_settings(plant, task)
     structure = None if plain else settings.structure
     return LWPRModel.for_task(plant, task, structure=structure, **settings.lwpr)
 
@@ -68,7 +71,7 @@ def learn_phase1(
     task: Task,
     *,
     model: ForwardModel | None = None,
-    config: KiPLAConfig | None = None,
+    settings: Settings | None = None,
     seed: int = 0,
     out_dir: str | os.PathLike | None = None,
     resume: bool = False,
@@ -80,10 +83,11 @@ def learn_phase1(
     Args:
         plant, task: the system and what to do.
         model: the forward model to start from (default: :func:`new_model`).
-        config: KiPLA options (default: the task's preset).
+        settings: the settings (default: :func:`derive_settings`); phase 1 uses ``kipla``
+            and, for a new model, ``lwpr`` and ``structure``.
         seed: seeds planning and exploration.
-        out_dir: writes ``phase1.json`` there and checkpoints under ``phase1/`` after every
-            iteration.
+        out_dir: writes ``settings.json`` and ``phase1.json`` there and checkpoints under
+            ``phase1/`` after every iteration.
         resume: continue the run checkpointed in ``out_dir``.
         logger: receives every iteration (tree, plan, execution, errors).
         progress: print a progress bar.
@@ -91,9 +95,11 @@ def learn_phase1(
     Returns:
         The finished :class:`~rompla.phases.kipla.KiPLA` (``solved``, ``history``, ``model``, ...).
     """
-    settings = preset(task.name)
-    config = config or settings.kipla
-    model = model or new_model(plant, task)
+    settings = settings or derive_settings(plant, task)
+    config = settings.kipla
+    model = model or new_model(plant, task, settings=settings)
+    if out_dir is not None:
+        write_json(Path(out_dir) / "settings.json", settings.to_dict())
     logger = logger or NullLogger()
     checkpoints = None if out_dir is None else Path(out_dir) / "phase1"
     bar = _progress(config.max_iterations, f"phase 1 {task.name}") if progress else None
@@ -211,8 +217,7 @@ def learn(
     task: Task,
     *,
     model: ForwardModel | None = None,
-    phase1: KiPLAConfig | None = None,
-    phase2: Phase2Config | None = None,
+    settings: Settings | None = None,
     seed: int = 0,
     out_dir: str | os.PathLike | None = None,
     resume: bool = False,
@@ -225,7 +230,8 @@ def learn(
         plant, task: the system and the goal.
         model: a forward model to start from (e.g. one learned on another task); default an
             empty one (:func:`new_model`).
-        phase1, phase2: options (default: the task's preset).
+        settings: the settings of both phases (default: :func:`derive_settings`, from what
+            the plant and the task say); written to ``settings.json`` in ``out_dir``.
         seed: seeds both phases.
         out_dir: writes ``phase1.json``, ``phase2.json``, ``summary.json`` and the
             ``controller/`` there, checkpointing both phases after every iteration/episode.
@@ -234,8 +240,8 @@ def learn(
         progress: print progress bars.
     """
     logger = logger or NullLogger()
-    settings = preset(task.name)
-    phase2 = phase2 or settings.phase2
+    settings = settings or derive_settings(plant, task)
+    phase2 = settings.phase2
     out = None if out_dir is None else Path(out_dir)
     start = time.perf_counter()
     phase2_dir = None if out is None else out / "phase2"
@@ -244,7 +250,7 @@ def learn(
         plant,
         task,
         model=model,
-        config=phase1,
+        settings=settings,
         seed=seed,
         out_dir=out_dir,
         resume=resume,

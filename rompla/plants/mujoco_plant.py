@@ -111,6 +111,7 @@ class MujocoPlant(PlantBase):
         self._actuated_dofs: np.ndarray | None = None
         self._nthread = nthread or os.cpu_count() or 1
         self._rollout_data = [mujoco.MjData(m) for _ in range(self._nthread)]
+        self._reset_state: np.ndarray | None = None  # mjSTATE_FULLPHYSICS after a reset
         self._init_noise(noise, rng)
         mujoco.mj_resetData(m, self.data)
         mujoco.mj_forward(m, self.data)
@@ -152,7 +153,8 @@ class MujocoPlant(PlantBase):
             StateVariable(f"{n}_dot", n, "vel") for n in names
         )
 
-    def _joint_id(self, joint: str) -> int:
+    def joint_id(self, joint: str) -> int:
+        """The MuJoCo id of the scalar joint named ``joint``; ValueError if there is none."""
         jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, joint)
         if jid < 0:
             raise ValueError(f"MJCF model has no joint named {joint!r}")
@@ -163,7 +165,7 @@ class MujocoPlant(PlantBase):
         return jid
 
     def _qpos_or_qvel_address(self, var: StateVariable) -> int:
-        jid = self._joint_id(var.joint)
+        jid = self.joint_id(var.joint)
         return int(self.model.jnt_qposadr[jid] if var.kind == "pos" else self.model.jnt_dofadr[jid])
 
     def _state_region(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -172,7 +174,7 @@ class MujocoPlant(PlantBase):
         for i, var in enumerate(self.variables):
             if var.kind != "pos":
                 continue
-            jid = self._joint_id(var.joint)
+            jid = self.joint_id(var.joint)
             if m.jnt_limited[jid]:
                 low[i], high[i] = m.jnt_range[jid]
             elif int(m.jnt_type[jid]) == _HINGE:
@@ -228,20 +230,23 @@ class MujocoPlant(PlantBase):
             mujoco.mj_step(self.model, self.data)
         self.data.qfrc_applied[:] = 0.0
 
-    def _full_state(self, start: np.ndarray) -> np.ndarray:
-        """Full-physics state vector (time, qpos, qvel, act...) for a rollout from ``start``."""
-        data = self._rollout_data[0]
-        mujoco.mj_resetData(self.model, data)
-        data.qpos[self._address[self._is_pos]] = start[self._is_pos]
-        data.qvel[self._address[~self._is_pos]] = start[~self._is_pos]
-        full = np.empty(mujoco.mj_stateSize(self.model, _FULL))
-        mujoco.mj_getState(self.model, data, full, _FULL)
+    def _full_states(self, starts: np.ndarray) -> np.ndarray:
+        """Full-physics state vectors (time, qpos, qvel, act...) for rollouts from ``starts``
+        (N, nx): the reset state with the state variables' joints set."""
+        if self._reset_state is None:
+            data = self._rollout_data[0]
+            mujoco.mj_resetData(self.model, data)
+            self._reset_state = np.empty(mujoco.mj_stateSize(self.model, _FULL))
+            mujoco.mj_getState(self.model, data, self._reset_state, _FULL)
+        full = np.repeat(self._reset_state[None], starts.shape[0], axis=0)
+        nq = self.model.nq
+        full[:, 1 + self._address[self._is_pos]] = starts[:, self._is_pos]
+        full[:, 1 + nq + self._address[~self._is_pos]] = starts[:, ~self._is_pos]
         return full
 
     def _rollout(self, starts: np.ndarray, controls: np.ndarray) -> np.ndarray:
         m = self.model
-        wrapped = self.wrap(starts)
-        initial = np.stack([self._full_state(s) for s in wrapped])
+        initial = self._full_states(self.wrap(starts))
         physics_controls = np.repeat(controls, self.frame_skip, axis=1)
         full, _ = mj_rollout.rollout(m, self._rollout_data, initial, physics_controls)
         full = full[:, self.frame_skip - 1 :: self.frame_skip]

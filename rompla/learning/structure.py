@@ -1,0 +1,128 @@
+"""Model structure read from an MJCF plant: the facts about its dynamics the model need not learn.
+
+Three facts are derived, each from what the MJCF says (:func:`derive_structure`):
+
+1. **Positions are integrals of velocities.**  For every hinge and slide joint whose position
+   and velocity are both state variables, ``q' = q + dt (v + v') / 2``: MuJoCo integrates the
+   joint's position from its velocity, so only the velocity's rate is learned.
+2. **A slide's position does not change the accelerations** when nothing in the model depends
+   on it: no joint stiffness, no position-dependent actuator (``biasprm[1] = 0``), no tendon or
+   equality constraint, no joint before it in its chain (it translates its whole subtree), and
+   no contact its body can make (every geom pair that includes a
+   geom of the slide's subtree is excluded by ``contype``/``conaffinity``).  The rail's ends
+   are not dynamics to the learner: leaving the range is the plant's invalid region.  Gravity
+   along the slide is a constant force, the same at every position.
+3. **A slide's velocity does not change the accelerations** when, in addition, its damping
+   force over the task's velocity range plus its friction loss is below 1e-3 of the force
+   its actuators can exert (an approximation, stated as such: the friction is negligible),
+   and no actuator's force depends on the velocity (``biasprm[2] = 0``).  No other joint's
+   equations involve a slide's velocity: Coriolis and centrifugal terms come from rotation.
+
+Hinge angles are always inputs (gravity acts through them).  Plants that are not MJCF models
+get the plain model.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from rompla.learning.model import ModelStructure
+from rompla.plants.mujoco_plant import MujocoPlant
+from rompla.tasks.task import Task
+
+__all__ = ["NEGLIGIBLE_FORCE", "derive_structure"]
+
+# Friction below this fraction of the actuators' force is taken as none (fact 3).
+NEGLIGIBLE_FORCE = 1e-3
+
+
+def derive_structure(plant: object, task: Task) -> ModelStructure | None:
+    """The structure an MJCF plant's model implies for ``task`` (None: the plain model).
+
+    Args:
+        plant: a :class:`~rompla.plants.mujoco_plant.MujocoPlant` (others: None).
+        task: its sampling box bounds the joint velocities (fact 3).
+    """
+    if not isinstance(plant, MujocoPlant):
+        return None
+    m = plant.model
+    by_joint: dict[int, dict[str, str]] = {}
+    for var in plant.variables:
+        by_joint.setdefault(plant.joint_id(var.joint), {})[var.kind] = var.name
+    kinematic = tuple(
+        (names["pos"], names["vel"]) for names in by_joint.values() if {"pos", "vel"} <= set(names)
+    )
+    dropped: set[str] = set()
+    for joint, names in by_joint.items():
+        if int(m.jnt_type[joint]) != mujoco.mjtJoint.mjJNT_SLIDE:
+            continue
+        if not _position_free(m, joint):
+            continue
+        dropped |= {names["pos"]} if "pos" in names else set()
+        if "vel" in names and _velocity_free(m, joint, task, names["vel"]):
+            dropped.add(names["vel"])
+    inputs = tuple(n for n in plant.state_names if n not in dropped)
+    if not kinematic and len(inputs) == len(plant.state_names):
+        return None
+    return ModelStructure(inputs=None if not dropped else inputs, kinematic=kinematic)
+
+
+def _actuators_on(m: mujoco.MjModel, joint: int) -> np.ndarray:
+    on_joint = (m.actuator_trntype == mujoco.mjtTrn.mjTRN_JOINT) & (m.actuator_trnid[:, 0] == joint)
+    return np.flatnonzero(on_joint)
+
+
+def _subtree_geoms(m: mujoco.MjModel, joint: int) -> np.ndarray:
+    body = int(m.jnt_bodyid[joint])
+    inside = np.zeros(m.nbody, bool)
+    for b in range(m.nbody):  # parents come before children in MuJoCo's body order
+        inside[b] = b == body or (b > 0 and inside[m.body_parentid[b]])
+    return np.flatnonzero(inside[m.geom_bodyid])
+
+
+def _moves_in_the_world_frame(m: mujoco.MjModel, joint: int) -> bool:
+    """The joint is the first of a chain: its axis is fixed in the world, so a slide there
+    translates its whole subtree (on a moving link its position would change the inertia)."""
+    body = int(m.jnt_bodyid[joint])
+    if m.body_jntadr[body] != joint:
+        return False
+    parent = int(m.body_parentid[body])
+    while parent > 0:
+        if m.body_jntnum[parent]:
+            return False
+        parent = int(m.body_parentid[parent])
+    return True
+
+
+def _position_free(m: mujoco.MjModel, joint: int) -> bool:
+    if not _moves_in_the_world_frame(m, joint):
+        return False
+    if m.jnt_stiffness[joint] != 0 or m.ntendon or m.neq:
+        return False
+    if np.any(m.actuator_biasprm[_actuators_on(m, joint), 1] != 0):
+        return False
+    if m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT:
+        return True
+    moving = _subtree_geoms(m, joint)
+    for g in moving:
+        other = np.arange(m.ngeom)
+        collide = (m.geom_contype[g] & m.geom_conaffinity[other]) | (
+            m.geom_contype[other] & m.geom_conaffinity[g]
+        )
+        if np.any(collide[~np.isin(other, moving)] != 0):
+            return False
+    return True
+
+
+def _velocity_free(m: mujoco.MjModel, joint: int, task: Task, velocity: str) -> bool:
+    actuators = _actuators_on(m, joint)
+    if actuators.size == 0 or np.any(m.actuator_biasprm[actuators, 2] != 0):
+        return False
+    gear = np.abs(m.actuator_gear[actuators, 0])
+    force = np.sum(gear * np.max(np.abs(m.actuator_ctrlrange[actuators]), axis=1))
+    dof = int(m.jnt_dofadr[joint])
+    i = task.state_names.index(velocity)
+    speed = max(abs(task.sample_low[i]), abs(task.sample_high[i]))
+    resistance = m.dof_damping[dof] * speed + m.dof_frictionloss[dof]
+    return bool(resistance < NEGLIGIBLE_FORCE * force)

@@ -1,0 +1,193 @@
+"""The learners' settings, derived from what a plant and its task say, never from a task's name.
+
+:func:`derive_settings` reads the control period ``dt``, the action bounds, the task's horizon
+and sampling box, and (for MJCF plants) the model's structure (:mod:`rompla.learning.structure`).
+Its rules:
+
+- **Time scale.** An action is held, in planning and in GAL-MPC's blocks, for about a hundredth
+  of the task's horizon (0.1 s for a 10 s swing-up task), at least one control period.
+- **Learning noise.** Phase 2 learns under a force disturbance of a tenth of the largest action
+  half-range, in the actuators' units (1 N for the paper's ±10 N cart).
+- **Everything else is in normalised units**: LWPR's ``init_D`` in sampling half-widths, the
+  match tolerance and GAL-MPC's costs in the task's weighted metric, so one value serves all.
+
+A run may carry explicit settings instead (:class:`Settings`, passed explicitly or read from a
+JSON or TOML file with :func:`load_settings`); ``rompla learn`` writes the settings it used to
+``settings.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from rompla.control.galmpc import GALMPCConfig
+from rompla.learning.model import ModelStructure
+from rompla.learning.structure import derive_structure
+from rompla.phases.closed_loop import Phase2Config
+from rompla.phases.kipla import KiPLAConfig
+from rompla.planning.blind_rrt import BlindRRTConfig
+from rompla.plants.base import Plant
+from rompla.tasks.task import Task
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = ["Settings", "derive_settings", "load_settings"]
+
+# Fractions behind the derived settings (see the module docstring).
+HOLD_FRACTION_OF_HORIZON = 0.01
+NOISE_FRACTION_OF_ACTION = 0.1
+
+
+@dataclass(frozen=True)
+class Settings:
+    """All settings of one learning run.
+
+    Attributes:
+        lwpr: keyword arguments of the forward model's LWPR (``init_D`` in units of the task's
+            sampling half-widths).
+        kipla: the phase-1 loop and planner options.
+        structure: the model structure (None: the paper's plain model).
+        phase2: closed-loop learning options.
+    """
+
+    lwpr: dict = field(default_factory=dict)
+    kipla: KiPLAConfig = field(default_factory=KiPLAConfig)
+    structure: ModelStructure | None = None
+    phase2: Phase2Config = field(default_factory=Phase2Config)
+
+    def to_dict(self) -> dict:
+        """JSON-ready; :meth:`from_dict` inverts it."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict, *, base: Settings | None = None) -> Settings:
+        """Settings from nested dicts (a settings file); a field it leaves out keeps its value
+        in ``base`` (e.g. the derived settings), or its default without one.
+
+        Raises:
+            ValueError: an unknown or malformed field, named with its path.
+        """
+        _check_fields(cls, data, "settings")
+        if base is not None:
+            data = _merged(base.to_dict(), data)
+        kipla = dict(data.get("kipla", {}))
+        _check_fields(KiPLAConfig, kipla, "settings.kipla")
+        if "planner" in kipla:
+            kipla["planner"] = _build(BlindRRTConfig, kipla["planner"], "settings.kipla.planner")
+        phase2 = dict(data.get("phase2", {}))
+        _check_fields(Phase2Config, phase2, "settings.phase2")
+        if "mpc" in phase2:
+            phase2["mpc"] = _mpc(phase2["mpc"])
+        structure = data.get("structure")
+        return cls(
+            lwpr=dict(data.get("lwpr", {})),
+            kipla=_build(KiPLAConfig, kipla, "settings.kipla"),
+            structure=None
+            if structure is None
+            else _build(ModelStructure, structure, "settings.structure"),
+            phase2=_build(Phase2Config, phase2, "settings.phase2"),
+        )
+
+
+def derive_settings(plant: Plant, task: Task) -> Settings:
+    """The settings for ``task`` on ``plant``, from what they say (see the module docstring)."""
+    steps = max(1, round(HOLD_FRACTION_OF_HORIZON * task.horizon / plant.dt))
+    action_half_range = float(np.max(np.asarray(plant.action_high) - plant.action_low) / 2)
+    return Settings(
+        lwpr={"init_D": 5.0, "init_alpha": 50.0, "w_gen": 0.2, "diag_only": True},
+        kipla=KiPLAConfig(
+            max_iterations=150,
+            match_tolerance=0.15,
+            replay_passes=2,
+            # Of five plans the one through where the model is surest is executed: it runs
+            # where the model has data, so it is the likeliest to execute as planned.
+            plans_per_iteration=5,
+            plan_selection="confident",
+            # Goal-biased selection aims at a random point of the goal box, not its centre,
+            # and 16 expansions share each model call (see `rompla bench planner`).
+            planner=BlindRRTConfig(
+                n_candidates=10,
+                hold_steps=steps,
+                max_nodes=4000,
+                goal_bias=0.2,
+                goal_region=True,
+                batch_size=16,
+            ),
+        ),
+        structure=derive_structure(plant, task),
+        phase2=Phase2Config(
+            max_episodes=25,
+            episode_seconds=task.horizon,
+            # Five stable successes in a row: fewer can pass by luck with a controller that
+            # then fails under noise.
+            stable_episodes=5,
+            learning_noise=NOISE_FRACTION_OF_ACTION * action_half_range,
+            replay_passes=2,
+            mpc=GALMPCConfig(mode="horizon", K=0.0, block_steps=steps),
+        ),
+    )
+
+
+def load_settings(path: str | os.PathLike, *, base: Settings | None = None) -> Settings:
+    """Settings from a ``.json`` or ``.toml`` file (the layout of :meth:`Settings.to_dict`);
+    fields it leaves out keep their value in ``base`` (see :meth:`Settings.from_dict`).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not JSON/TOML, or a malformed field (named).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"settings file not found: {path}")
+    try:
+        if path.suffix == ".toml":
+            data = tomllib.loads(path.read_text())
+        else:
+            data = json.loads(path.read_text())
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
+        raise ValueError(f"{path} is not a settings file: {err}") from err
+    return Settings.from_dict(data, base=base)
+
+
+def _merged(base: dict, override: dict) -> dict:
+    """``base`` with ``override``'s values, tables merged field by field."""
+    out = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merged(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _check_fields(cls: type, data: object, where: str) -> None:
+    if not isinstance(data, dict):
+        raise ValueError(f"{where} must be a table of fields, got {data!r}")
+    unknown = set(data) - {f.name for f in fields(cls)}
+    if unknown:
+        raise ValueError(f"unknown field(s) {sorted(unknown)} in {where}")
+
+
+def _build(cls: type, data: dict, where: str):
+    _check_fields(cls, data, where)
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+    try:
+        return cls(**values)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{where}: {err}") from err
+
+
+def _mpc(data: dict) -> GALMPCConfig:
+    try:
+        return GALMPCConfig.from_dict(data)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"settings.phase2.mpc: {err}") from err

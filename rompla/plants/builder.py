@@ -1,0 +1,167 @@
+"""MJCF models of cart-poles and pendulums written from their physical parameters.
+
+``cartpole_mjcf()`` with its defaults is the built-in cart-pole (``models/cartpole.xml``): the
+same masses, inertias, frictions, limits, integrator and control period.  Every constant goes into
+the MJCF, which remains the one place the physics is written: plants read it back from there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["cartpole_mjcf", "pendulum_mjcf"]
+
+
+def _positive(**values: float) -> None:
+    for name, value in values.items():
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+
+
+def _non_negative(**values: float) -> None:
+    for name, value in values.items():
+        if not (np.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+
+
+def cartpole_mjcf(
+    *,
+    cart_mass: float = 1.0,
+    pole_mass: float = 0.1,
+    pole_length: float = 1.0,
+    cart_friction: float = 0.0005,
+    cart_damping: float = 0.0,
+    hinge_damping: float = 2e-6,
+    force_limit: float = 10.0,
+    rail: float = 2.4,
+    gravity: float = 9.8,
+    timestep: float = 0.005,
+    frame_skip: int = 4,
+) -> str:
+    """A cart-pole: a cart on a rail pushed by a force, a uniform pole on a passive hinge.
+
+    Args:
+        cart_mass: kg.
+        pole_mass: kg, a uniform rod (inertia ``m L^2 / 12`` about its centre).
+        pole_length: m (the paper's ``l`` is half of it).
+        cart_friction: Coulomb friction force on the cart, N (``frictionloss``).
+        cart_damping: viscous friction on the cart, N s/m.
+        hinge_damping: viscous friction on the hinge, N m s.
+        force_limit: the motor's force bound, N.
+        rail: the rail's half-length, m.
+        gravity: m/s^2.
+        timestep: the physics step, s (RK4).
+        frame_skip: physics steps per control period.
+
+    Returns:
+        The MJCF text; ``theta = 0`` is upright.
+
+    Raises:
+        ValueError: a parameter that is not finite, or not > 0 (>= 0 for frictions).
+    """
+    _positive(
+        cart_mass=cart_mass,
+        pole_mass=pole_mass,
+        pole_length=pole_length,
+        force_limit=force_limit,
+        rail=rail,
+        gravity=gravity,
+        timestep=timestep,
+    )
+    _non_negative(
+        cart_friction=cart_friction, cart_damping=cart_damping, hinge_damping=hinge_damping
+    )
+    frame_skip = _frame_skip(frame_skip)
+    half = pole_length / 2
+    inertia = pole_mass * pole_length**2 / 12
+    return f"""<mujoco model="cartpole">
+  <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
+  <option timestep="{timestep!r}" integrator="RK4" gravity="0 0 {-gravity!r}">
+    <flag contact="disable"/>
+  </option>
+  <custom>
+    <numeric name="rompla_frame_skip" data="{frame_skip}"/>
+  </custom>
+  <default>
+    <geom contype="0" conaffinity="0"/>
+  </default>
+  <worldbody>
+    <light name="light" pos="0 0 6"/>
+    <geom name="rail" type="capsule" fromto="{-rail!r} 0 0  {rail!r} 0 0" size="0.02"/>
+    <body name="cart" pos="0 0 0">
+      <joint name="slider" type="slide" axis="1 0 0" range="{-rail!r} {rail!r}"
+             frictionloss="{cart_friction!r}" damping="{cart_damping!r}"/>
+      <inertial pos="0 0 0" mass="{cart_mass!r}" diaginertia="0.01 0.01 0.01"/>
+      <geom name="cart" type="box" size="0.2 0.15 0.1"/>
+      <body name="pole" pos="0 0 0">
+        <joint name="hinge" type="hinge" axis="0 1 0" damping="{hinge_damping!r}"/>
+        <inertial pos="0 0 {half!r}" mass="{pole_mass!r}"
+                  diaginertia="{inertia!r} {inertia!r} 1e-6"/>
+        <geom name="pole" type="capsule" fromto="0 0 0  0 0 {pole_length!r}" size="0.02"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="force" joint="slider" gear="1" ctrlrange="{-force_limit!r} {force_limit!r}"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def pendulum_mjcf(
+    *,
+    mass: float = 1.0,
+    length: float = 0.5,
+    damping: float = 0.0,
+    torque_limit: float = 1.0,
+    gravity: float = 9.8,
+    timestep: float = 0.005,
+    frame_skip: int = 4,
+) -> str:
+    """A torque-limited pendulum: a uniform rod on an actuated hinge, ``hinge = 0`` upright.
+
+    Args:
+        mass: kg, a uniform rod (inertia ``m L^2 / 3`` about the hinge).
+        length: m.
+        damping: viscous friction on the hinge, N m s.
+        torque_limit: the motor's torque bound, N m.
+        gravity: m/s^2.
+        timestep: the physics step, s (RK4).
+        frame_skip: physics steps per control period.
+
+    Raises:
+        ValueError: a parameter that is not finite, or not > 0 (>= 0 for the damping).
+    """
+    _positive(
+        mass=mass, length=length, torque_limit=torque_limit, gravity=gravity, timestep=timestep
+    )
+    _non_negative(damping=damping)
+    frame_skip = _frame_skip(frame_skip)
+    inertia = mass * length**2 / 12
+    return f"""<mujoco model="pendulum">
+  <compiler angle="radian" inertiafromgeom="false"/>
+  <option timestep="{timestep!r}" integrator="RK4" gravity="0 0 {-gravity!r}">
+    <flag contact="disable"/>
+  </option>
+  <custom>
+    <numeric name="rompla_frame_skip" data="{frame_skip}"/>
+  </custom>
+  <worldbody>
+    <body name="arm">
+      <joint name="hinge" type="hinge" axis="0 1 0" damping="{damping!r}"/>
+      <inertial pos="0 0 {length / 2!r}" mass="{mass!r}"
+                diaginertia="{inertia!r} {inertia!r} 1e-6"/>
+      <geom type="capsule" fromto="0 0 0 0 0 {length!r}" size="0.02" contype="0" conaffinity="0"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="torque" joint="hinge" gear="1" ctrlrange="{-torque_limit!r} {torque_limit!r}"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def _frame_skip(frame_skip: int) -> int:
+    if int(frame_skip) != frame_skip or frame_skip < 1:
+        raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
+    return int(frame_skip)

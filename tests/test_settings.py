@@ -1,0 +1,175 @@
+"""Settings derived from the plant and the task: no name matters, the MJCF's facts do."""
+
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+import pytest
+
+import rompla
+from rompla.learning.structure import derive_structure
+from rompla.phases.kipla import KiPLA
+from rompla.phases.pipeline import new_model
+from rompla.phases.settings import Settings, derive_settings, load_settings
+
+TIMING = ("planning_s", "learning_s")
+
+
+def _untimed(kipla):
+    return [{k: v for k, v in vars(r).items() if k not in TIMING} for r in kipla.history]
+
+
+def test_a_renamed_task_gets_an_identical_run():
+    plant, task = rompla.make("cartpole-swingup")
+    runs = []
+    for name in ("cartpole-swingup", "my-own-robot"):
+        renamed = replace(task, name=name)
+        settings = derive_settings(plant, renamed)
+        config = replace(settings.kipla, max_iterations=3)
+        model = new_model(plant, renamed, settings=settings)
+        kipla = KiPLA(plant, renamed, model, config=config, rng=0)
+        kipla.run()
+        runs.append((settings, kipla))
+    (a, ka), (b, kb) = runs
+    assert a == b
+    assert _untimed(ka) == _untimed(kb) and len(ka.history) == 3
+    states = plant.reset(task.start)[None]
+    np.testing.assert_array_equal(
+        ka.model.predict_next(states, np.ones((1, 1))),
+        kb.model.predict_next(states, np.ones((1, 1))),
+    )
+
+
+def test_derived_time_scale_and_noise_follow_the_plant_and_task():
+    plant, task = rompla.make("cartpole-swingup")  # dt 20 ms, horizon 10 s, force ±10 N
+    s = derive_settings(plant, task)
+    assert s.kipla.planner.hold_steps == 5 and s.phase2.mpc.block_steps == 5  # 0.1 s
+    assert s.phase2.learning_noise == pytest.approx(1.0)
+    assert s.phase2.episode_seconds == task.horizon
+    slow = derive_settings(plant, replace(task, horizon=40.0))
+    assert slow.kipla.planner.hold_steps == 20
+    car, car_task = rompla.make("mountain-car")  # dt 1 s, horizon 400 s, action ±1
+    c = derive_settings(car, car_task)
+    assert c.kipla.planner.hold_steps == 4 and c.phase2.learning_noise == pytest.approx(0.1)
+    assert c.structure is None  # not an MJCF model: the plain model
+
+
+def test_structure_of_the_cartpole_by_name_whatever_the_order():
+    plant, task = rompla.make("cartpole-swingup")
+    s = derive_structure(plant, task)
+    assert s.kinematic == (("theta", "theta_dot"), ("x", "x_dot"))
+    # the cart's position never matters; its speed only through 0.5 mN of friction: dropped
+    assert s.inputs == ("theta", "theta_dot")
+    dmc, dmc_task = rompla.make("dmc:cartpole-swingup")
+    d = derive_structure(dmc, dmc_task)
+    assert d.inputs == ("hinge_1", "hinge_1_dot")
+    assert set(d.kinematic) == {("slider", "slider_dot"), ("hinge_1", "hinge_1_dot")}
+
+
+CART = """
+<mujoco>
+  <option timestep="0.01"/>
+  <default><geom contype="0" conaffinity="0"/></default>
+  <worldbody>
+    <body name="cart">
+      <joint name="slider" type="slide" axis="1 0 0" range="-2 2" damping="{damping}"
+             stiffness="{stiffness}"/>
+      <geom type="box" size="0.1 0.1 0.1" mass="1"/>
+      <body name="pole">
+        <joint name="hinge" type="hinge" axis="0 1 0"/>
+        <geom type="capsule" fromto="0 0 0 0 0 0.5" size="0.02" mass="0.1"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><motor joint="slider" ctrlrange="-10 10"/></actuator>
+</mujoco>
+"""
+
+
+def _cart(damping=0.0, stiffness=0.0):
+    model = mujoco.MjModel.from_xml_string(CART.format(damping=damping, stiffness=stiffness))
+    plant = rompla.MujocoPlant(model)
+    high = np.array([2.0, np.pi, 5.0, 10.0])
+    task = rompla.Task(
+        name="cart",
+        state_names=plant.state_names,
+        start=np.zeros(4),
+        goal=np.zeros(4),
+        tolerance=np.ones(4),
+        weights=np.ones(4),
+        sample_low=-high,
+        sample_high=high,
+        periodic=plant.periodic,
+    )
+    return plant, task
+
+
+def test_structure_keeps_what_the_model_makes_matter():
+    plant, task = _cart()
+    assert plant.state_names == ("slider", "hinge", "slider_dot", "hinge_dot")
+    assert derive_structure(plant, task).inputs == ("hinge", "hinge_dot")
+    # viscous friction of 0.5 N s/m at 5 m/s is 2.5 N of a 10 N actuator: the speed matters
+    assert derive_structure(*_cart(damping=0.5)).inputs == ("hinge", "slider_dot", "hinge_dot")
+    # a spring on the slider: its position matters too (the plain inputs)
+    assert derive_structure(*_cart(stiffness=3.0)).inputs is None
+    # a slide on a moving link changes the link's inertia: kept
+    arm = CART.replace(
+        '<body name="cart">',
+        '<body name="base"><joint name="turn" type="hinge" '
+        'axis="0 0 1"/><geom size="0.05" mass="0.1"/><body name="cart">',
+    )
+    arm = arm.replace(
+        "</body>\n    </body>\n  </worldbody>", "</body>\n    </body>\n    </body>\n  </worldbody>"
+    )
+    model = mujoco.MjModel.from_xml_string(arm.format(damping=0.0, stiffness=0.0))
+    moving = rompla.MujocoPlant(model)
+    high = np.full(6, 3.0)
+    task = rompla.Task(
+        name="arm",
+        state_names=moving.state_names,
+        start=np.zeros(6),
+        goal=np.zeros(6),
+        tolerance=np.ones(6),
+        weights=np.ones(6),
+        sample_low=-high,
+        sample_high=high,
+        periodic=moving.periodic,
+    )
+    assert derive_structure(moving, task).inputs is None
+
+
+def test_settings_files_round_trip_and_name_bad_fields(tmp_path):
+    plant, task = rompla.make("cartpole-swingup")
+    settings = derive_settings(plant, task)
+    assert Settings.from_dict(settings.to_dict()) == settings
+    toml = tmp_path / "s.toml"
+    toml.write_text(
+        "[kipla]\nmax_iterations = 7\n[kipla.planner]\nhold_steps = [2, 3]\n"
+        "[phase2.mpc.horizon_ga]\nmax_generations = 3\n"
+        '[structure]\ninputs = ["theta"]\nkinematic = [["x", "x_dot"]]\n'
+    )
+    loaded = load_settings(toml)
+    assert loaded.kipla.max_iterations == 7 and loaded.kipla.planner.hold_steps == (2, 3)
+    assert loaded.phase2.mpc.horizon_ga.max_generations == 3
+    assert loaded.structure.kinematic == (("x", "x_dot"),)
+    for text, match in [
+        (
+            "[kipla]\nmax_iteration = 7\n",
+            r"unknown field\(s\) \['max_iteration'\] in settings.kipla",
+        ),
+        ("[kipla.planner]\nn_candidate = 7\n", "settings.kipla.planner"),
+        ("[phase2]\nmax_episodes = 0\n", "settings.phase2"),
+        ("speed = 1\n", r"unknown field\(s\) \['speed'\] in settings$"),
+        ("[kipla\n", "not a settings file"),
+    ]:
+        toml.write_text(text)
+        with pytest.raises(ValueError, match=match):
+            load_settings(toml)
+    with pytest.raises(FileNotFoundError):
+        load_settings(tmp_path / "none.toml")
+    with pytest.raises(ValueError, match="not state names"):
+        new_model(
+            plant,
+            task,
+            settings=replace(settings, structure=replace(settings.structure, inputs=("phi",))),
+        )
