@@ -347,16 +347,21 @@ class _ProtocolOnly:
         return self._car.is_valid(states)
 
 
-def test_a_plant_of_the_protocol_alone_learns_like_the_built_in_one(mountain_car_run, tmp_path):
-    whole, _ = mountain_car_run
+def test_a_plant_of_the_protocol_alone_learns_like_the_built_in_one():
     plant = _ProtocolOnly()
     assert isinstance(plant, rompla.Plant) and not hasattr(plant, "set_noise")
-    _, task = rompla.make("mountain-car")
-    result = learn(plant, task, seed=0, out_dir=tmp_path)
-    assert result.summary["phase2_episodes"] > 0
-    uninterrupted = json.loads((whole / "summary.json").read_text())
+    built_in, task = rompla.make("mountain-car")
+    settings = derive_settings(plant, task)
+    assert settings.phase2.learning_noise == 0.0  # it cannot be pushed
+    assert derive_settings(built_in, task) == replace(
+        settings, phase2=replace(settings.phase2, learning_noise=0.1)
+    )
+    short = replace(settings, phase2=replace(settings.phase2, max_episodes=2))  # test time
+    result = learn(plant, task, settings=short, seed=0)
+    reference = learn(built_in, task, settings=short, seed=0)
+    assert result.summary["phase2_episodes"] == 2
     for key in ("success", "phase1_iterations", "phase2_episodes", "real_interaction_s"):
-        assert result.summary[key] == uninterrupted[key], key
+        assert result.summary[key] == reference.summary[key], key
     with pytest.raises(ValueError, match="set_noise"):
         ClosedLoopLearner(
             plant, task, result.controller, config=Phase2Config(learning_noise=0.1), rng=0

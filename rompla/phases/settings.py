@@ -7,7 +7,8 @@ Its rules:
 - **Time scale.** An action is held, in planning and in GAL-MPC's blocks, for about a hundredth
   of the task's horizon (0.1 s for a 10 s swing-up task), at least one control period.
 - **Learning noise.** Phase 2 learns under a force disturbance of a tenth of the largest action
-  half-range, in the actuators' units (1 N for the paper's ±10 N cart).
+  half-range, in the actuators' units (1 N for the paper's ±10 N cart), on plants that can be
+  disturbed (``set_noise``).
 - **Everything else is in normalised units**: LWPR's ``init_D`` in sampling half-widths, the
   match tolerance and GAL-MPC's costs in the task's weighted metric, so one value serves all.
 
@@ -130,7 +131,10 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             # Five stable successes in a row: fewer can pass by luck with a controller that
             # then fails under noise.
             stable_episodes=5,
-            learning_noise=NOISE_FRACTION_OF_ACTION * action_half_range,
+            # Noise is an optional capability of a plant: one without it learns without.
+            learning_noise=NOISE_FRACTION_OF_ACTION * action_half_range
+            if hasattr(plant, "set_noise")
+            else 0.0,
             replay_passes=2,
             mpc=GALMPCConfig(mode="horizon", K=0.0, block_steps=steps),
         ),
