@@ -89,19 +89,23 @@ CART = """
 def _cart(damping=0.0, stiffness=0.0):
     model = mujoco.MjModel.from_xml_string(CART.format(damping=damping, stiffness=stiffness))
     plant = rompla.MujocoPlant(model)
-    high = np.array([2.0, np.pi, 5.0, 10.0])
-    task = rompla.Task(
-        name="cart",
+    return plant, _box_task(plant, np.array([2.0, np.pi, 5.0, 10.0]))
+
+
+def _box_task(plant, high):
+    """A task on ``plant`` whose sampling box is ``[-high, high]`` (the rest is irrelevant)."""
+    n = plant.state_dim
+    return rompla.Task(
+        name="box",
         state_names=plant.state_names,
-        start=np.zeros(4),
-        goal=np.zeros(4),
-        tolerance=np.ones(4),
-        weights=np.ones(4),
+        start=np.zeros(n),
+        goal=np.zeros(n),
+        tolerance=np.ones(n),
+        weights=np.ones(n),
         sample_low=-high,
         sample_high=high,
         periodic=plant.periodic,
     )
-    return plant, task
 
 
 def test_structure_keeps_what_the_model_makes_matter():
@@ -123,19 +127,7 @@ def test_structure_keeps_what_the_model_makes_matter():
     )
     model = mujoco.MjModel.from_xml_string(arm.format(damping=0.0, stiffness=0.0))
     moving = rompla.MujocoPlant(model)
-    high = np.full(6, 3.0)
-    task = rompla.Task(
-        name="arm",
-        state_names=moving.state_names,
-        start=np.zeros(6),
-        goal=np.zeros(6),
-        tolerance=np.ones(6),
-        weights=np.ones(6),
-        sample_low=-high,
-        sample_high=high,
-        periodic=moving.periodic,
-    )
-    assert derive_structure(moving, task).inputs is None
+    assert derive_structure(moving, _box_task(moving, np.full(6, 3.0))).inputs is None
 
 
 def test_settings_files_round_trip_and_name_bad_fields(tmp_path):

@@ -75,13 +75,7 @@ def cartpole_mjcf(
     half = pole_length / 2
     inertia = pole_mass * pole_length**2 / 12
     return f"""<mujoco model="cartpole">
-  <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
-  <option timestep="{timestep!r}" integrator="RK4" gravity="0 0 {-gravity!r}">
-    <flag contact="disable"/>
-  </option>
-  <custom>
-    <numeric name="rompla_frame_skip" data="{frame_skip}"/>
-  </custom>
+{_header(timestep, gravity, frame_skip)}
   <default>
     <geom contype="0" conaffinity="0"/>
   </default>
@@ -139,13 +133,7 @@ def pendulum_mjcf(
     frame_skip = _frame_skip(frame_skip)
     inertia = mass * length**2 / 12
     return f"""<mujoco model="pendulum">
-  <compiler angle="radian" inertiafromgeom="false"/>
-  <option timestep="{timestep!r}" integrator="RK4" gravity="0 0 {-gravity!r}">
-    <flag contact="disable"/>
-  </option>
-  <custom>
-    <numeric name="rompla_frame_skip" data="{frame_skip}"/>
-  </custom>
+{_header(timestep, gravity, frame_skip)}
   <worldbody>
     <body name="arm">
       <joint name="hinge" type="hinge" axis="0 1 0" damping="{damping!r}"/>
@@ -159,6 +147,17 @@ def pendulum_mjcf(
   </actuator>
 </mujoco>
 """
+
+
+def _header(timestep: float, gravity: float, frame_skip: int) -> str:
+    """Compiler, RK4 at ``timestep``, gravity, no contacts, and the control period."""
+    return f"""  <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
+  <option timestep="{timestep!r}" integrator="RK4" gravity="0 0 {-gravity!r}">
+    <flag contact="disable"/>
+  </option>
+  <custom>
+    <numeric name="rompla_frame_skip" data="{frame_skip}"/>
+  </custom>"""
 
 
 def _frame_skip(frame_skip: int) -> int:
