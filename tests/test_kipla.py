@@ -108,7 +108,9 @@ def test_several_plans_per_iteration_can_execute_the_most_confident():
         dt=plant.dt,
         periodic=plant.periodic,
     )
-    config = _config(plans_per_iteration=4, plan_selection="confident")
+    # A planner of its own, on a seed where the shortest and the most confident plans differ.
+    planner = BlindRRTConfig(n_candidates=10, hold_steps=10, max_nodes=1000, goal_bias=0.05)
+    config = _config(plans_per_iteration=4, plan_selection="confident", planner=planner)
     kipla = KiPLA(plant, task, model, config=config, rng=6)
     kipla.iteration()
     planner = rompla.BlindRRT.for_plant(model, plant, task, config=config.planner, rng=6)
