@@ -276,6 +276,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             per_kind=args.per_kind,
             episodes=args.episodes if args.episodes is not None else 50,
             workers=args.workers,
+            rows_path=args.rows,
+            on_row=lambda row: print(bench.format_row(row), file=sys.stderr, flush=True),
         )
     elif args.what == "closed-loop":
         from rompla.bench import closed_loop as bench
@@ -404,6 +406,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bench-seed", type=int, default=2026, help="generality: the draws' seed")
     p.add_argument("--per-kind", type=int, default=10, help="generality: systems of each kind")
     p.add_argument("--workers", type=int, default=2, help="generality: processes")
+    p.add_argument(
+        "--rows",
+        metavar="PATH",
+        help="generality: append each finished row to this JSON-lines file; given the file of "
+        "an interrupted run, go on where it stopped",
+    )
     p.add_argument("--time-limit", type=float, default=10.0, help="planner: seconds per trial")
     p.add_argument(
         "--ompl-planners",

@@ -10,16 +10,20 @@ the next draw and counted.
 
 from __future__ import annotations
 
+import json
+import os
 import time
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import replace
+from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from rompla.learning.model import TrueModel
 from rompla.phases.episodes import evaluate
-from rompla.phases.pipeline import learn
+from rompla.phases.pipeline import LearnResult, learn
 from rompla.phases.settings import derive_settings
 from rompla.planning.blind_rrt import BlindRRT
 from rompla.plants.base import ProcessNoise
@@ -27,10 +31,23 @@ from rompla.plants.builder import cartpole_mjcf, pendulum_mjcf
 from rompla.plants.mujoco_plant import MujocoPlant
 from rompla.tasks.task import Task
 
-__all__ = ["draw", "format_table", "run", "system"]
+__all__ = [
+    "draw",
+    "feasible",
+    "format_row",
+    "format_table",
+    "learn_one",
+    "run",
+    "summarise",
+    "system",
+    "why",
+]
 
 GRAVITY = 9.8
 HORIZON = 10.0
+KINDS = ("cartpole", "pendulum")
+ROBUST = 0.9  # the evaluation success a learned controller needs
+FEASIBILITY_NODES = 5  # times the derived node budget
 
 
 def draw(kind: str, rng: np.random.Generator) -> dict:
@@ -99,22 +116,52 @@ def system(kind: str, params: dict) -> tuple[MujocoPlant, Task, float]:
 
 
 def feasible(plant: MujocoPlant, task: Task, *, seed: int, max_time_s: float = 60.0) -> bool:
-    """Blind-RRT reaches the goal with the true dynamics within a generous budget."""
+    """Blind-RRT reaches the goal with the true dynamics within a generous budget: five times
+    the derived node budget, within ``max_time_s``."""
     planner_config = derive_settings(plant, task).kipla.planner
-    config = replace(planner_config, max_nodes=20000, max_time_s=max_time_s)
+    config = replace(
+        planner_config,
+        max_nodes=FEASIBILITY_NODES * planner_config.max_nodes,
+        max_time_s=max_time_s,
+    )
     planner = BlindRRT.for_plant(TrueModel.of_plant(plant), plant, task, config=config, rng=seed)
     return planner.plan().reached_goal
 
 
-def _one(job: tuple[str, int, dict, int]) -> dict:
-    kind, index, params, episodes = job
+def why(result: LearnResult, eval_success: float | None) -> str:
+    """Why a system was not learned and robust ("" if it was)."""
+    summary = result.summary
+    if not summary["phase1_success"]:
+        history = result.kipla.history
+        reached = sum(r.plan_reached_goal for r in history)
+        closest = min((r.divergence for r in history if r.plan_reached_goal), default=np.inf)
+        return (
+            f"phase 1: {reached} of {len(history)} plans reached the goal in the model; their "
+            f"closest execution diverged by {closest:.2f} "
+            f"(a match is <= {result.kipla.config.match_tolerance})"
+        )
+    if not summary["phase2_success"]:
+        episodes = result.learner.history
+        won = sum(e.success for e in episodes)
+        stable = result.learner.config.stable_episodes
+        return (
+            f"phase 2: {won} of {len(episodes)} episodes succeeded, never {stable} stable in a row"
+        )
+    if eval_success is not None and eval_success < ROBUST:
+        return f"evaluation: {100 * eval_success:.0f} % < {100 * ROBUST:.0f} %"
+    return ""
+
+
+def learn_one(kind: str, draw_index: int, params: dict, episodes: int) -> dict:
+    """Check, learn and evaluate one drawn system: its table row (``infeasible`` rows are
+    replaced by the next draw)."""
     plant, task, noise = system(kind, params)
+    row = {"kind": kind, "draw": draw_index, "params": params, "infeasible": False}
+    if not feasible(plant, task, seed=draw_index):
+        return row | {"infeasible": True}
     start = time.perf_counter()
-    result = learn(plant, task, seed=index)
-    row = {
-        "kind": kind,
-        "index": index,
-        "params": params,
+    result = learn(plant, task, seed=draw_index)
+    row |= {
         "solved": bool(result.summary["success"]),
         "phase1_solved": bool(result.summary["phase1_success"]),
         "phase1_s": result.summary["phase1_real_interaction_s"],
@@ -135,56 +182,138 @@ def _one(job: tuple[str, int, dict, int]) -> dict:
             result.controller, make_plant, task, episodes=episodes, seconds=task.horizon, rng=1
         )
         row["eval_success"] = score["success_rate"]
-    return row
+    return row | {"why": why(result, row["eval_success"])}
 
 
-def run(*, seed: int = 2026, per_kind: int = 10, episodes: int = 50, workers: int = 2) -> dict:
-    """Draw ``per_kind`` feasible systems of each kind from ``seed`` and learn each."""
-    rng = np.random.default_rng(seed)
-    jobs, infeasible = [], {"cartpole": 0, "pendulum": 0}
-    for kind in ("cartpole", "pendulum"):
-        found = 0
-        while found < per_kind:
-            params = draw(kind, rng)
-            plant, task, _ = system(kind, params)
-            if not feasible(plant, task, seed=found):
-                infeasible[kind] += 1
-                continue
-            jobs.append((kind, found, params, episodes))
-            found += 1
+def _draws(kind: str, seed: int) -> Iterator[dict]:
+    """The endless, seeded draws of one kind (a stream of its own, so one kind's infeasible
+    draws do not shift the other's)."""
+    rng = np.random.default_rng([seed, KINDS.index(kind)])
+    while True:
+        yield draw(kind, rng)
+
+
+def _read_rows(path: Path | None, header: dict) -> dict[tuple[str, int], dict]:
+    """Rows a previous run of the same bench wrote to ``path``, by (kind, draw)."""
+    if path is None or not path.is_file():
+        return {}
+    lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    if not lines or lines[0] != header:
+        raise ValueError(
+            f"{path} holds rows of another bench run (its first line is {lines[:1]}, expected "
+            f"{header}); pass another --rows file"
+        )
+    return {(r["kind"], r["draw"]): r for r in lines[1:]}
+
+
+def run(
+    *,
+    seed: int = 2026,
+    per_kind: int = 10,
+    episodes: int = 50,
+    workers: int = 2,
+    rows_path: str | os.PathLike | None = None,
+    on_row: Callable[[dict], None] | None = None,
+    job: Callable[[str, int, dict, int], dict] = learn_one,
+) -> dict:
+    """Learn the first ``per_kind`` feasible systems of each kind drawn from ``seed``.
+
+    Args:
+        seed: the draws' seed.
+        per_kind: feasible systems of each kind.
+        episodes: evaluation episodes per learned controller.
+        workers: processes; each system is learned in one.
+        rows_path: a JSON-lines file each finished row is appended to as it comes; a run given
+            the file of an interrupted one goes on where it stopped.
+        on_row: called with each finished row (e.g. to print it).
+        job: ``(kind, draw, params, episodes) -> row`` (default :func:`learn_one`).
+
+    Returns:
+        The seed, the rows of the feasible systems, the count of infeasible draws per kind,
+        the counts learned and robust, and the medians.
+    """
+    header = {"bench": "generality", "seed": seed, "episodes": episodes}
+    path = None if rows_path is None else Path(rows_path)
+    done = _read_rows(path, header)
+    if path is not None and not path.is_file():
+        path.write_text(json.dumps(header) + "\n")
+    streams = {kind: enumerate(_draws(kind, seed)) for kind in KINDS}
+    rows: dict[tuple[str, int], dict] = {}
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        rows = list(pool.map(_one, jobs))
-    good = [r for r in rows if r["solved"] and (r["eval_success"] or 0) >= 0.9]
+        pending = {}
+
+        def submit(kind: str) -> None:
+            index, params = next(streams[kind])
+            if (kind, index) in done:
+                finish(done[(kind, index)], record=False)
+            else:
+                pending[pool.submit(job, kind, index, params, episodes)] = kind
+
+        def finish(row: dict, *, record: bool = True) -> None:
+            rows[(row["kind"], row["draw"])] = row
+            if record and path is not None:
+                with path.open("a") as f:
+                    f.write(json.dumps(row) + "\n")
+            if on_row is not None:
+                on_row(row)
+            if row["infeasible"]:
+                submit(row["kind"])  # replaced by the next draw
+
+        for kind in KINDS:
+            for _ in range(per_kind):
+                submit(kind)
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                pending.pop(future)
+                finish(future.result())
+    return summarise(seed, [rows[k] for k in sorted(rows, key=lambda k: (KINDS.index(k[0]), k[1]))])
+
+
+def summarise(seed: int, rows: list[dict]) -> dict:
+    """The bench's result from its rows (infeasible ones counted, not tabled)."""
+    systems = [r for r in rows if not r["infeasible"]]
+    good = [r for r in systems if r["solved"] and (r["eval_success"] or 0) >= ROBUST]
     return {
         "seed": seed,
-        "systems": len(rows),
-        "infeasible_draws": infeasible,
-        "learned": sum(r["solved"] for r in rows),
+        "systems": len(systems),
+        "infeasible_draws": {
+            k: sum(r["infeasible"] and r["kind"] == k for r in rows) for k in KINDS
+        },
+        "learned": sum(r["solved"] for r in systems),
         "learned_and_robust": len(good),
         "median": {
-            k: float(np.median([r[k] for r in rows])) for k in ("phase1_s", "phase2_s", "wall_s")
+            k: float(np.median([r[k] for r in systems])) if systems else float("nan")
+            for k in ("phase1_s", "phase2_s", "wall_s")
         },
-        "rows": rows,
+        "rows": systems,
     }
+
+
+def format_row(r: dict) -> str:
+    """One system's table row."""
+    if r["infeasible"]:
+        return f"| {r['kind']} draw {r['draw']} | infeasible: replaced by the next draw |"
+    ev = "-" if r["eval_success"] is None else f"{100 * r['eval_success']:.0f} %"
+    return (
+        f"| {r['kind']} {r['draw']} | {'yes' if r['solved'] else 'NO'} | {r['phase1_s']:.1f} "
+        f"| {r['phase2_s']:.1f} | {r['phase1_iterations']} | {r['phase2_episodes']} "
+        f"| {r['wall_s']:.0f} | {ev} | {r['why']} |"
+    )
 
 
 def format_table(result: dict) -> str:
     lines = [
         f"bench seed {result['seed']}; infeasible draws replaced: {result['infeasible_draws']}",
-        "| system | solved | phase-1 s | phase-2 s | iterations | episodes | wall s | eval |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| system (draw) | solved | phase-1 s | phase-2 s | iterations | episodes | wall s "
+        "| eval | why not |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for r in result["rows"]:
-        ev = "-" if r["eval_success"] is None else f"{100 * r['eval_success']:.0f} %"
-        lines.append(
-            f"| {r['kind']} {r['index']} | {'yes' if r['solved'] else 'NO'} | {r['phase1_s']:.1f} "
-            f"| {r['phase2_s']:.1f} | {r['phase1_iterations']} | {r['phase2_episodes']} "
-            f"| {r['wall_s']:.0f} | {ev} |"
-        )
+    lines += [format_row(r) for r in result["rows"]]
     m = result["median"]
     lines.append(
-        f"learned {result['learned']}/{result['systems']}, learned and >= 90 % in evaluation "
-        f"{result['learned_and_robust']}/{result['systems']}; medians: phase 1 "
+        f"learned {result['learned']}/{result['systems']}, learned and >= {100 * ROBUST:.0f} % in "
+        f"evaluation {result['learned_and_robust']}/{result['systems']}; medians: phase 1 "
         f"{m['phase1_s']:.1f} s, phase 2 {m['phase2_s']:.1f} s, wall {m['wall_s']:.0f} s"
     )
     return "\n".join(lines)

@@ -9,6 +9,12 @@ Its rules:
 - **Learning noise.** Phase 2 learns under a force disturbance of a tenth of the largest action
   half-range, in the actuators' units (1 N for the paper's ±10 N cart), on plants that can be
   disturbed (``set_noise``).
+- **Budgets scale with the problem.** Blind-RRT's node budget is proportional to the state
+  dimension and to the number of held actions a horizon spans (a tree must cover each dimension
+  about as finely along a path that long); KiPLA's iteration budget and phase 2's episode budget
+  are proportional to the model's input dimension (state and action), as the data LWPR needs
+  to cover its input space grows with it.  Each factor is the paper's cart-pole's budget divided
+  by its size (4 states, 1 action, 100 held actions per horizon).
 - **Everything else is in normalised units**: LWPR's ``init_D`` in sampling half-widths, the
   match tolerance and GAL-MPC's costs in the task's weighted metric, so one value serves all.
 
@@ -46,6 +52,9 @@ __all__ = ["Settings", "derive_settings", "load_settings"]
 # Fractions behind the derived settings (see the module docstring).
 HOLD_FRACTION_OF_HORIZON = 0.01
 NOISE_FRACTION_OF_ACTION = 0.1
+NODES_PER_STATE_AND_HOLD = 10
+ITERATIONS_PER_INPUT = 30
+EPISODES_PER_INPUT = 5
 
 
 @dataclass(frozen=True)
@@ -102,11 +111,13 @@ class Settings:
 def derive_settings(plant: Plant, task: Task) -> Settings:
     """The settings for ``task`` on ``plant``, from what they say (see the module docstring)."""
     steps = max(1, round(HOLD_FRACTION_OF_HORIZON * task.horizon / plant.dt))
+    holds_per_horizon = max(1, round(task.horizon / (steps * plant.dt)))
+    inputs = plant.state_dim + plant.action_dim
     action_half_range = float(np.max(np.asarray(plant.action_high) - plant.action_low) / 2)
     return Settings(
         lwpr={"init_D": 5.0, "init_alpha": 50.0, "w_gen": 0.2, "diag_only": True},
         kipla=KiPLAConfig(
-            max_iterations=150,
+            max_iterations=ITERATIONS_PER_INPUT * inputs,
             match_tolerance=0.15,
             replay_passes=2,
             # Of five plans the one through where the model is surest is executed: it runs
@@ -118,7 +129,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             planner=BlindRRTConfig(
                 n_candidates=10,
                 hold_steps=steps,
-                max_nodes=4000,
+                max_nodes=NODES_PER_STATE_AND_HOLD * plant.state_dim * holds_per_horizon,
                 goal_bias=0.2,
                 goal_region=True,
                 batch_size=16,
@@ -126,7 +137,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
         ),
         structure=derive_structure(plant, task),
         phase2=Phase2Config(
-            max_episodes=25,
+            max_episodes=EPISODES_PER_INPUT * inputs,
             episode_seconds=task.horizon,
             # Five stable successes in a row: fewer can pass by luck with a controller that
             # then fails under noise.
