@@ -6,8 +6,8 @@ Every control period the controller
    only a window ahead of the current reference index, which never decreases
    (:class:`~rompla.control.reference.ReferenceTracker`);
 2. runs a few generations of a :class:`~rompla.control.genetic.GeneticOptimizer` against a forward
-   model, evaluating the whole population in one batched ``predict_next`` call per predicted
-   control period, on the cost of eq. 4 (:class:`TrackingCost`);
+   model, evaluating the whole population in one rollout (one compiled call for an LWPR model),
+   on the cost of eq. 4 (:class:`TrackingCost`);
 3. applies the best first action.
 
 The cost (eq. 4, per predicted state ``S`` against its reference ``R``)::
@@ -47,7 +47,7 @@ import numpy as np
 
 from rompla.control.genetic import GeneticConfig, GeneticOptimizer
 from rompla.control.reference import ReferenceTracker
-from rompla.learning.model import ForwardModel, TrueModel
+from rompla.learning.model import ForwardModel, TrueModel, rollout
 from rompla.plants.base import Bounds, Plant
 from rompla.tasks.task import Task
 from rompla.utils import as_rng, check_finite
@@ -353,14 +353,6 @@ class GALMPC:
         self._last_action = action
         return action.copy()
 
-    def _predict(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        nxt, std = self.model.predict_next(states, actions, return_std=True)
-        nxt, std = np.asarray(nxt, float), np.asarray(std, float)
-        if not np.all(np.isfinite(nxt)):  # a diverging model: keep going, flagged by the cost
-            bad = ~np.all(np.isfinite(nxt), axis=-1)
-            nxt[bad], std[bad] = states[bad], np.inf
-        return nxt, std
-
     def _optimizer(self, ga: GeneticConfig, shape: tuple[int, ...]) -> GeneticOptimizer:
         low = np.broadcast_to(self.bounds.action_low, shape)
         high = np.broadcast_to(self.bounds.action_high, shape)
@@ -377,7 +369,8 @@ class GALMPC:
         best_prediction = None
         for _ in range(ga.max_generations):
             actions = opt.ask()
-            predicted, std = self._predict(starts, actions)
+            predicted, std = rollout(self.model, starts, actions[None], return_std=True)
+            predicted, std = predicted[0], std[0]
             costs = self.cost.stage(predicted, std, target)
             costs = np.where(np.isfinite(costs), costs, np.inf)
             f_before = opt.result.f_best
@@ -403,19 +396,15 @@ class GALMPC:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Summed cost of action plans (P, H, nu) from ``state`` against targets (T, nx).
 
-        One batched ``predict_next`` call per control period for the whole population.
+        One :func:`~rompla.learning.model.rollout` of the whole population (compiled for an
+        LWPR model); a plan the model cannot predict (NaN) costs inf.
 
         Returns:
             ``(costs (P,), predicted states (T, P, nx))``.
         """
-        blocks = self._block_of_step()
-        n = plans.shape[0]
-        states = np.broadcast_to(state, (n, self.nx))
-        predicted = np.empty((blocks.size, n, self.nx))
-        std = np.empty_like(predicted)
-        for k, b in enumerate(blocks):
-            states, std[k] = self._predict(states, plans[:, b])
-            predicted[k] = states
+        starts = np.broadcast_to(state, (plans.shape[0], self.nx))
+        actions = np.moveaxis(plans[:, self._block_of_step()], 1, 0)  # (T, P, nu)
+        predicted, std = rollout(self.model, starts, actions, return_std=True)
         costs = self.cost.stage(predicted, std, targets[:, None]) + self.cost.rail(predicted)
         total = costs.sum(axis=0)
         return np.where(np.isfinite(total), total, np.inf), predicted

@@ -825,15 +825,63 @@ def update_submodel(X, y, start, n_rf, rf, hp, flags, init):
     return N, n_rf, n_pruned
 
 
+@njit(cache=True, inline="always")
+def _predict_row(xn, n_rf, rf, diag, kern, cutoff, q_max, want_conf, xc, xu, s, cand, qs):
+    """Normalised prediction, confidence bound (reference ``lwpr_aux_predict_conf_one_T``;
+    ``NO_SUPPORT_CONF`` where no RF is active; 0 unless ``want_conf``) and maximal activation
+    of one output at one normalised query ``xn`` (n,); ``xc``, ``xu``, ``s`` (n,) and ``cand``,
+    ``qs`` (>= n_rf) are workspace."""
+    rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int = rf
+    n = xn.shape[0]
+    w_max = 0.0
+    sum_w = 0.0
+    sum_wy = 0.0
+    sum_wyy = 0.0
+    sum_conf = 0.0
+    nc = _candidates(xn, n_rf, rf_mat, rf_vec, diag, q_max, xc, cand, qs)
+    for ic in range(nc):
+        k = cand[ic]
+        w, _, _ = _kernel_w(qs[ic], kern)
+        if w > w_max:
+            w_max = w
+        if w > cutoff and rf_int[I_TRUST, k] != 0:
+            nr = rf_int[I_NREG, k]
+            if nr > 1 and rf_pvec[PV_NDATA, k, nr - 1] <= 2 * n:
+                nr -= 1
+            for i in range(n):
+                xc[i] = xn[i] - rf_vec[V_MEANX, k, i]
+            _project(n, nr, k, rf_pmat, xc, xu, s)
+            yp = rf_scal[S_BETA0, k]
+            sig = 0.0
+            for i in range(nr):
+                yp += s[i] * rf_pvec[PV_BETA, k, i]
+                sig += s[i] * s[i] / rf_pvec[PV_SSS2, k, i]
+            if want_conf:
+                # Guard the dof-corrected variance denominator against ~0 just after
+                # creation / a new projection (reference would divide by ~0).
+                den = rf_pvec[PV_SUMW, k, nr - 1] - rf_scal[S_SSP, k]
+                if den < 1e-10:
+                    den = 1e-10
+                sig = rf_pvec[PV_SUMECV2, k, nr - 1] / den * (1.0 + w * sig)
+                sum_wyy += w * yp * yp
+                sum_conf += w * sig
+            sum_wy += w * yp
+            sum_w += w
+    if sum_w > 0.0:
+        ym = sum_wy / sum_w
+        conf = np.sqrt(abs(sum_conf + sum_wyy - sum_wy * ym)) / sum_w if want_conf else 0.0
+        return ym, conf, w_max
+    return 0.0, NO_SUPPORT_CONF if want_conf else 0.0, w_max
+
+
 @njit(cache=True)
 def predict_submodel(X, n_rf, rf, flags, cutoff, want_conf, out_y, out_conf, out_wmax):
     """Predict one output at all rows of normalised ``X`` (N, n) from the state tuple ``rf``.
 
-    Writes the normalised prediction to ``out_y`` (N,), the confidence bound (reference
-    ``lwpr_aux_predict_conf_one_T``; ``NO_SUPPORT_CONF`` where no RF is active) to
-    ``out_conf`` (N,) if ``want_conf``, and the maximal activation to ``out_wmax`` (N,).
+    Writes the normalised prediction to ``out_y`` (N,), the confidence bound to ``out_conf``
+    (N,) if ``want_conf``, and the maximal activation to ``out_wmax`` (N,) (see
+    :func:`_predict_row`).
     """
-    rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int = rf
     N, n = X.shape
     diag = flags[F_DIAG] != 0
     kern = flags[F_KERNEL]
@@ -845,51 +893,13 @@ def predict_submodel(X, n_rf, rf, flags, cutoff, want_conf, out_y, out_conf, out
     qs = np.empty(max(n_rf, 1))
     q_max = _q_limit(cutoff, kern)
     for t in range(N):
-        xn = X[t]
-        w_max = 0.0
-        sum_w = 0.0
-        sum_wy = 0.0
-        sum_wyy = 0.0
-        sum_conf = 0.0
-        nc = _candidates(xn, n_rf, rf_mat, rf_vec, diag, q_max, xc, cand, qs)
-        for ic in range(nc):
-            k = cand[ic]
-            w, _, _ = _kernel_w(qs[ic], kern)
-            if w > w_max:
-                w_max = w
-            if w > cutoff and rf_int[I_TRUST, k] != 0:
-                nr = rf_int[I_NREG, k]
-                if nr > 1 and rf_pvec[PV_NDATA, k, nr - 1] <= 2 * n:
-                    nr -= 1
-                for i in range(n):
-                    xc[i] = xn[i] - rf_vec[V_MEANX, k, i]
-                _project(n, nr, k, rf_pmat, xc, xu, s)
-                yp = rf_scal[S_BETA0, k]
-                sig = 0.0
-                for i in range(nr):
-                    yp += s[i] * rf_pvec[PV_BETA, k, i]
-                    sig += s[i] * s[i] / rf_pvec[PV_SSS2, k, i]
-                if want_conf:
-                    # Guard the dof-corrected variance denominator against ~0 just after
-                    # creation / a new projection (reference would divide by ~0).
-                    den = rf_pvec[PV_SUMW, k, nr - 1] - rf_scal[S_SSP, k]
-                    if den < 1e-10:
-                        den = 1e-10
-                    sig = rf_pvec[PV_SUMECV2, k, nr - 1] / den * (1.0 + w * sig)
-                    sum_wyy += w * yp * yp
-                    sum_conf += w * sig
-                sum_wy += w * yp
-                sum_w += w
+        y, conf, w_max = _predict_row(
+            X[t], n_rf, rf, diag, kern, cutoff, q_max, want_conf, xc, xu, s, cand, qs
+        )
+        out_y[t] = y
         out_wmax[t] = w_max
-        if sum_w > 0.0:
-            ym = sum_wy / sum_w
-            out_y[t] = ym
-            if want_conf:
-                out_conf[t] = np.sqrt(abs(sum_conf + sum_wyy - sum_wy * ym)) / sum_w
-        else:
-            out_y[t] = 0.0
-            if want_conf:
-                out_conf[t] = NO_SUPPORT_CONF
+        if want_conf:
+            out_conf[t] = conf
 
 
 @njit(cache=True)

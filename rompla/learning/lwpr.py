@@ -43,6 +43,7 @@ import zipfile
 from typing import Any
 
 import numpy as np
+from numba.typed import List
 
 from rompla.learning import _lwpr_kernels as _k
 
@@ -51,6 +52,8 @@ __all__ = ["LWPR", "NO_SUPPORT_STD"]
 #: Confidence (in normalised output units, i.e. multiplied by ``norm_out``) reported where
 #: no receptive field is active: the reference library's ``1e20``.
 NO_SUPPORT_STD = _k.NO_SUPPORT_CONF
+# Receptive fields of smaller activation do not contribute to a prediction.
+PREDICT_CUTOFF = 0.001
 
 _MAGIC = "rompla.learning.LWPR"
 _FORMAT_VERSION = 1
@@ -482,7 +485,7 @@ class LWPR:
 
     # ------------------------------------------------------------------ prediction
     def predict(
-        self, X: np.ndarray, return_std: bool = False, cutoff: float = 0.001
+        self, X: np.ndarray, return_std: bool = False, cutoff: float = PREDICT_CUTOFF
     ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """Predict the outputs, optionally with the LWPR confidence bound.
 
@@ -530,7 +533,7 @@ class LWPR:
         return y, (std[0] if single else std)
 
     def predict_jacobian(
-        self, X: np.ndarray, cutoff: float = 0.001
+        self, X: np.ndarray, cutoff: float = PREDICT_CUTOFF
     ) -> tuple[np.ndarray, np.ndarray]:
         """Predict the outputs and their Jacobian with respect to the inputs.
 
@@ -569,6 +572,17 @@ class LWPR:
         if not (math.isfinite(c) and 0.0 <= c < 1.0):
             raise ValueError(f"cutoff must be in [0, 1), got {cutoff!r}")
         return c
+
+    def _prediction_view(self) -> tuple:
+        """What a compiled caller of the prediction kernel needs (see
+        :mod:`rompla.learning._model_kernels`): the sub-models' state tuples (a numba list),
+        their RF counts, the flags and the input and output scales.  The arrays are the live
+        state: valid until the next ``partial_fit``."""
+        subs = List()
+        for sub in self._subs:
+            subs.append(sub.arrays())
+        n_rfs = np.array([sub.n_rf for sub in self._subs], dtype=np.int64)
+        return subs, n_rfs, self._flags, self._norm_in, self._norm_out
 
     # ------------------------------------------------------------------ introspection
     def receptive_fields(self, output: int = 0) -> dict[str, np.ndarray]:

@@ -16,7 +16,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from rompla.learning.lwpr import LWPR
+from rompla.learning import _model_kernels as _mk
+from rompla.learning.lwpr import LWPR, PREDICT_CUTOFF
 from rompla.persistence import write_json
 from rompla.utils import check_finite, wrap_angles
 
@@ -28,6 +29,7 @@ __all__ = [
     "check_model_inputs",
     "model_size",
     "predict_held",
+    "rollout",
 ]
 
 
@@ -65,14 +67,40 @@ def model_size(model: ForwardModel) -> int:
     return int(getattr(model, "total_receptive_fields", 0))
 
 
+def rollout(
+    model: ForwardModel,
+    states: np.ndarray,
+    actions: np.ndarray,
+    *,
+    return_std: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """The predicted states after each period of action sequences.
+
+    A model with a ``rollout`` method of its own (:class:`LWPRModel`: one compiled call) is
+    asked once; any other is stepped with ``predict_next``.  A branch the model drives to NaN or
+    inf is NaN from there on (its widths inf), which callers treat as invalid.
+
+    Args:
+        states: shape (N, nx).
+        actions: the action of each period, shape (T, N, nu).
+        return_std: also return the confidence widths.
+
+    Returns:
+        Shape (T, N, nx); entry ``t`` is the state after ``t + 1`` periods (and the widths).
+    """
+    own = getattr(model, "rollout", None)
+    if own is not None:
+        return own(states, actions, return_std=return_std)
+    return _stepped(model, states, actions, return_std)
+
+
 def predict_held(
     model: ForwardModel, states: np.ndarray, actions: np.ndarray, steps: int
 ) -> np.ndarray:
     """The predicted states after each of ``steps`` control periods with each action held.
 
     A model with a ``predict_held(states, actions, steps)`` method of its own (a true model with a
-    compiled kernel) is asked once; any other is stepped with ``predict_next``.  A branch a learned
-    model drives to NaN or inf stays non-finite from there on, which callers treat as invalid.
+    compiled kernel) is asked once; any other is rolled out (:func:`rollout`).
 
     Args:
         states: shape (N, nx).
@@ -87,26 +115,39 @@ def predict_held(
     own = getattr(model, "predict_held", None)
     if own is not None:
         return own(states, actions, int(steps))
-    return _step_held(model, states, actions, int(steps))
+    return rollout(model, states, _held(actions, int(steps)))
 
 
-def _step_held(
-    model: ForwardModel, states: np.ndarray, actions: np.ndarray, steps: int
-) -> np.ndarray:
-    """:func:`predict_held` by ``steps`` calls of ``model.predict_next``."""
+def _held(actions: np.ndarray, steps: int) -> np.ndarray:
+    """Actions (N, nu) held for ``steps`` periods: a (steps, N, nu) view."""
+    actions = np.asarray(actions, dtype=float)
+    return np.broadcast_to(actions, (steps, *actions.shape))
+
+
+def _stepped(
+    model: ForwardModel, states: np.ndarray, actions: np.ndarray, return_std: bool
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """:func:`rollout` by one ``model.predict_next`` call per period."""
     start = np.asarray(states, dtype=float)
-    out = np.empty((steps, *start.shape))
+    out = np.empty((actions.shape[0], *start.shape))
+    std = np.empty_like(out) if return_std else None
     dead = np.zeros(start.shape[0], dtype=bool)
     x = start
-    for t in range(steps):
-        x = np.asarray(model.predict_next(x, actions), dtype=float)
+    for t in range(actions.shape[0]):
+        if return_std:
+            x, std[t] = model.predict_next(x, actions[t], return_std=True)
+        else:
+            x = model.predict_next(x, actions[t])
+        x = np.asarray(x, dtype=float)
         dead |= ~np.all(np.isfinite(x), axis=1)
         out[t] = x
         if np.any(dead):
             out[t, dead] = np.nan
+            if return_std:
+                std[t, dead] = np.inf
             # Only keeps the next batched call finite; the branch stays NaN.
             x = np.where(dead[:, None], start[0], x)
-    return out
+    return (out, std) if return_std else out
 
 
 def check_model_inputs(
@@ -206,7 +247,7 @@ class TrueModel:
     def predict_held(self, states: np.ndarray, actions: np.ndarray, steps: int) -> np.ndarray:
         """States after each of ``steps`` periods with the actions held, shape (steps, N, nx)."""
         if self.held is None:
-            return _step_held(self, states, actions, steps)
+            return _stepped(self, states, _held(actions, steps), False)
         states, actions = check_model_inputs(self, states, actions)
         return wrap_angles(
             np.asarray(self.held(states, actions, steps), dtype=float), self.periodic
@@ -393,6 +434,48 @@ class LWPRModel:
             std[:, pos] = 0.5 * self.dt * std[:, vel]
         nxt = wrap_angles(nxt, self.periodic)
         return (nxt, np.minimum(std, cap)) if return_std else nxt
+
+    def rollout(
+        self, states: np.ndarray, actions: np.ndarray, *, return_std: bool = False
+    ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """The predicted states after each period of action sequences, in one compiled call.
+
+        Equal, bit for bit, to feeding each prediction of :meth:`predict_next` back to it.
+
+        Args:
+            states: start states, shape (N, nx).
+            actions: the action of each period, shape (T, N, nu).
+            return_std: also return the confidence widths of each prediction.
+
+        Returns:
+            Shape (T, N, nx): entry ``t`` is the state after ``t + 1`` periods (and the widths,
+            of the same shape, with ``return_std``).
+        """
+        actions = np.asarray(actions, dtype=float)
+        if actions.ndim != 3 or actions.shape[0] < 1:
+            raise ValueError(
+                f"actions must have shape (T >= 1, N, {self.action_dim}), got {actions.shape}"
+            )
+        states, _ = check_model_inputs(self, states, actions[0])
+        check_finite(actions, "actions")
+        cap = 2 * self.state_scale
+        shape = (actions.shape[0], *states.shape)
+        if self.lwpr_ is None:  # knows nothing: predicts no change, with no confidence
+            out = np.broadcast_to(wrap_angles(states, self.periodic), shape).copy()
+            return (out, np.broadcast_to(cap, shape).copy()) if return_std else out
+        subs, n_rfs, flags, norm_in, norm_out = self.lwpr_._prediction_view()
+        out, std = np.empty(shape), np.empty(shape if return_std else (0, 0, 0))
+        _mk.rollout(
+            states, np.ascontiguousarray(actions), self._inputs_idx, self._learned, self._kin,
+            self.dt, self.periodic, norm_in, norm_out, subs, n_rfs, flags, PREDICT_CUTOFF,
+            return_std, cap, out, std,
+        )  # fmt: skip
+        return (out, std) if return_std else out
+
+    def predict_held(self, states: np.ndarray, actions: np.ndarray, steps: int) -> np.ndarray:
+        """States after each of ``steps`` periods with the actions (N, nu) held, shape
+        (steps, N, nx): one :meth:`rollout`."""
+        return self.rollout(states, _held(actions, int(steps)))
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the model: LWPR's state to ``path`` (``.npz``) and this wrapper's settings to
