@@ -18,3 +18,15 @@ def mountain_car():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def mountain_car_learned(tmp_path_factory):
+    """The folder of one whole ``rompla learn mountain-car`` run from scratch, recorded: shared
+    by the tests of its outputs, its recording and its controller."""
+    from rompla.cli import main
+
+    out = tmp_path_factory.mktemp("mountain-car")
+    args = ["learn", "mountain-car", "--seed", "0", "--out", str(out), "--quiet"]
+    assert main([*args, "--record", str(out / "run.rrd")]) == 0
+    return out

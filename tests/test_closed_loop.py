@@ -22,13 +22,11 @@ from rompla.plants.base import ProcessNoise
 TIMING = ("wall_s", "act_ms")
 
 
-@pytest.fixture(scope="module")
-def mountain_car_run(tmp_path_factory):
-    """The whole pipeline on the mountain car, from scratch (small budgets)."""
-    out = tmp_path_factory.mktemp("mc")
-    plant, task = rompla.make("mountain-car")
-    result = learn(plant, task, seed=0, out_dir=out)
-    return out, result
+@pytest.fixture
+def mountain_car_run(mountain_car_learned):
+    """The whole pipeline on the mountain car, from scratch: its folder and summary."""
+    out = mountain_car_learned
+    return out, json.loads((out / "summary.json").read_text())
 
 
 def _mc_reference_controller(seed=0):
@@ -50,9 +48,8 @@ def _mc_reference_controller(seed=0):
 
 
 def test_pipeline_learns_the_mountain_car(mountain_car_run):
-    out, result = mountain_car_run
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["success"] and result.summary["success"]
+    out, summary = mountain_car_run
+    assert summary["success"]
     for key in ("real_interaction_s", "wall_s", "phase1_iterations", "phase2_episodes"):
         assert summary[key] > 0
     assert summary["real_interaction_s"] == pytest.approx(
@@ -66,11 +63,11 @@ def test_pipeline_learns_the_mountain_car(mountain_car_run):
 
 
 def test_reference_is_the_smoothed_phase1_run(mountain_car_run):
-    _, result = mountain_car_run
-    execution = result.kipla.last_execution
-    ref = result.controller.reference_states
-    np.testing.assert_array_equal(ref[[0, -1]], execution.states[[0, -1]])
-    assert ref.shape == execution.states.shape
+    out, _ = mountain_car_run
+    executed = np.load(out / "phase1_last.npz")["executed_states"]
+    ref = load_controller(out).reference_states
+    np.testing.assert_array_equal(ref[[0, -1]], executed[[0, -1]])
+    assert ref.shape == executed.shape
 
 
 def test_reloaded_controller_acts_identically(tmp_path):
@@ -285,7 +282,7 @@ def test_make_reference_keeps_the_ends(cartpole):
 def test_a_learned_model_is_reused(mountain_car_run):
     """Starting from the model of a finished run: it plans to the goal from the first iteration,
     where an empty model can only explore, and goes on learning from there."""
-    out, result = mountain_car_run
+    out, _ = mountain_car_run
     plant, task = rompla.make("mountain-car")
     model = load_model(out)
     seen = model.n_samples_seen
@@ -293,7 +290,8 @@ def test_a_learned_model_is_reused(mountain_car_run):
     assert reused.solved
     first = reused.history[0]
     assert not first.explored_randomly and first.plan_reached_goal
-    assert result.kipla.history[0].explored_randomly
+    phase1 = json.loads((out / "phase1.json").read_text())
+    assert phase1["per_iteration"][0]["explored_randomly"]
     assert reused.model.n_samples_seen > seen
 
 

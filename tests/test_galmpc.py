@@ -9,7 +9,7 @@ import rompla
 from rompla import ProcessNoise, Task
 from rompla.control.galmpc import GALMPC, GALMPCConfig
 from rompla.control.genetic import GeneticConfig
-from rompla.learning.model import TrueModel
+from rompla.learning.model import LWPRModel, TrueModel
 from rompla.phases.episodes import run_episode
 from rompla.plants.base import Bounds
 from rompla.tasks.task import Hold
@@ -208,6 +208,32 @@ def test_horizon_mode_one_call_per_period_and_deterministic():
         actions.append([ctl.act(np.array([0.1 * k, 1.0])) for k in range(8)])
         assert model.calls == 8 * 2 * 6
     np.testing.assert_array_equal(actions[0], actions[1])
+
+
+def test_the_populations_compiled_rollout_costs_what_each_plan_stepped_alone_costs():
+    """Oracle: each candidate plan stepped through ``predict_next`` on its own, period by period,
+    its eq.-4 stage costs (active-learning bonus on) and rail penalties summed."""
+    plant, task = rompla.make("cartpole-swingup")
+    rng = np.random.default_rng(4)
+    states = task.sample(rng, 2000)
+    actions = rng.uniform(-10, 10, (2000, 1))
+    model = LWPRModel.for_task(plant, task).update(
+        states, actions, TrueModel.cartpole(plant).predict_next(states, actions)
+    )
+    ref = np.linspace(task.start, task.goal, 30)
+    config = GALMPCConfig(mode="horizon", K=0.5, horizon_blocks=4, block_steps=3)
+    ctl = GALMPC.for_plant(model, plant, task, 0.02 * np.arange(30), ref, config=config, rng=0)
+    state = np.array([-2.5, 1.0, 0.5, 1.8])
+    plans = rng.uniform(-10, 10, (24, 4, 1))
+    targets = ctl.reference.targets(ctl.reference.select(state))
+    costs, predicted = ctl.horizon_cost(state, plans, targets)
+    for p, plan in enumerate(plans):
+        x, total = state[None], 0.0
+        for k in range(config.horizon_steps):
+            x, std = model.predict_next(x, plan[k // 3][None], return_std=True)
+            np.testing.assert_array_equal(predicted[k, p], x[0])
+            total += ctl.cost.stage(x, std, targets[k])[0] + ctl.cost.rail(x)[0]
+        assert costs[p] == pytest.approx(total, rel=1e-9, abs=1e-9)
 
 
 def test_horizon_mode_tracks_the_reference_ahead():

@@ -73,6 +73,54 @@ def test_held_predictions_keep_a_diverged_branch_invalid():
     np.testing.assert_allclose(held[:, 1, 0], [-1.0, -2.0, -3.0, -4.0])
 
 
+STRUCTURED = ModelStructure(
+    inputs=("theta", "theta_dot"), kinematic=(("theta", "theta_dot"), ("x", "x_dot"))
+)
+
+
+@pytest.mark.parametrize("structure", [None, STRUCTURED], ids=["paper", "structured"])
+def test_a_compiled_rollout_is_stepping_the_model_bit_for_bit(cartpole, cart_data, structure):
+    """Oracle: each period's ``predict_next`` fed back to it, along action sequences that vary
+    per period, from starts all over the sampling box (angles wrap on the way)."""
+    plant, task, states, actions, nxt = cart_data
+    model = LWPRModel.for_task(plant, task, structure=structure)
+    model.update(states[:1500], actions[:1500], nxt[:1500])
+    rng = np.random.default_rng(7)
+    starts = task.sample(rng, 64)
+    sequences = rng.uniform(-10, 10, (12, 64, 1))
+    predicted, std = model.rollout(starts, sequences, return_std=True)
+    assert predicted.shape == std.shape == (12, 64, 4)
+    x = starts
+    for t in range(12):
+        x, s = model.predict_next(x, sequences[t], return_std=True)
+        np.testing.assert_array_equal(predicted[t], x)
+        np.testing.assert_array_equal(std[t], s)
+    assert np.all(np.abs(predicted[..., 0]) <= np.pi)
+    np.testing.assert_array_equal(model.rollout(starts, sequences), predicted)
+
+
+def test_a_rollout_of_an_untrained_model_stays_put_knowing_nothing(cartpole):
+    plant, task = cartpole
+    model = LWPRModel.for_task(plant, task)
+    starts = np.array([[4.0, 0.0, 0.0, 1.0]])  # theta outside [-pi, pi): wrapped
+    predicted, std = model.rollout(starts, np.zeros((3, 1, 1)), return_std=True)
+    np.testing.assert_allclose(predicted, np.broadcast_to([[4.0 - 2 * np.pi, 0, 0, 1]], (3, 1, 4)))
+    np.testing.assert_array_equal(
+        std, np.broadcast_to(task.sample_high - task.sample_low, (3, 1, 4))
+    )
+
+
+def test_a_rollout_rejects_bad_actions(cartpole, cart_data):
+    plant, task, states, actions, nxt = cart_data
+    model = LWPRModel.for_task(plant, task).update(states[:50], actions[:50], nxt[:50])
+    with pytest.raises(ValueError, match=r"actions must have shape \(T >= 1, N, 1\)"):
+        model.rollout(states[:2], np.zeros((2, 1)))
+    with pytest.raises(ValueError, match="actions must have shape"):
+        model.rollout(states[:2], np.zeros((3, 5, 1)))
+    with pytest.raises(ValueError, match="actions must be finite"):
+        model.rollout(states[:2], np.full((3, 2, 1), np.nan))
+
+
 def test_untrained_model_predicts_no_change_with_no_confidence(cartpole):
     plant, task = cartpole
     model = LWPRModel.for_task(plant, task)

@@ -17,15 +17,9 @@ from rompla.viz.logger import Logger, split_at_wraps
 from rompla.viz.rerun_logger import RerunLogger
 
 
-@pytest.fixture(scope="module")
-def recorded_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run")
-    rrd = out / "run.rrd"
-    code = main(
-        ["learn", "mountain-car", "--seed", "0", "--out", str(out), "--record", str(rrd), "--quiet"]
-    )
-    assert code == 0
-    return out, rrd
+@pytest.fixture
+def recorded_run(mountain_car_learned):
+    return mountain_car_learned, mountain_car_learned / "run.rrd"
 
 
 def _rerun_cli() -> str:

@@ -57,7 +57,8 @@ def test_derived_time_scale_and_noise_follow_the_plant_and_task():
 def test_budgets_scale_with_the_dimensions_and_the_horizon():
     plant, task = rompla.make("cartpole-swingup")  # 4 states, 1 action, 100 holds per horizon
     s = derive_settings(plant, task)
-    # the factors are the paper's cart-pole's budgets divided by its sizes
+    # the factors are the paper's cart-pole's budgets divided by its sizes:
+    # 40 nodes per hold, 30 iterations and 5 episodes per model input
     assert (s.kipla.planner.max_nodes, s.kipla.max_iterations, s.phase2.max_episodes) == (
         4000,
         150,
@@ -66,7 +67,7 @@ def test_budgets_scale_with_the_dimensions_and_the_horizon():
     car, car_task = rompla.make("mountain-car")  # 2 states, 1 action, 100 holds per horizon
     c = derive_settings(car, car_task)
     assert (c.kipla.planner.max_nodes, c.kipla.max_iterations, c.phase2.max_episodes) == (
-        2000,
+        4000,
         90,
         15,
     )
@@ -74,7 +75,7 @@ def test_budgets_scale_with_the_dimensions_and_the_horizon():
     assert derive_settings(plant, replace(task, horizon=40.0)).kipla.planner.max_nodes == 4000
     # ...until a hold is one control period: a 1 s horizon spans 50 periods of 20 ms
     short = derive_settings(plant, replace(task, horizon=1.0)).kipla.planner
-    assert short.hold_steps == 1 and short.max_nodes == 10 * 4 * 50
+    assert short.hold_steps == 1 and short.max_nodes == 40 * 50
 
 
 def test_structure_of_the_cartpole_by_name_whatever_the_order():

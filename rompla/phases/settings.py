@@ -9,12 +9,14 @@ Its rules:
 - **Learning noise.** Phase 2 learns under a force disturbance of a tenth of the largest action
   half-range, in the actuators' units (1 N for the paper's ±10 N cart), on plants that can be
   disturbed (``set_noise``).
-- **Budgets scale with the problem.** Blind-RRT's node budget is proportional to the state
-  dimension and to the number of held actions a horizon spans (a tree must cover each dimension
-  about as finely along a path that long); KiPLA's iteration budget and phase 2's episode budget
-  are proportional to the model's input dimension (state and action), as the data LWPR needs
-  to cover its input space grows with it.  Each factor is the paper's cart-pole's budget divided
-  by its size (4 states, 1 action, 100 held actions per horizon).
+- **Budgets scale with the problem.** Blind-RRT's node budget is proportional to the number of
+  held actions a horizon spans: a node is one held action, and the tree must branch out all
+  along a path that long.  KiPLA's iteration budget and phase 2's episode budget are
+  proportional to the model's input dimension (state and action), as the data LWPR needs to
+  cover its input space grows with it.  Each factor is the paper's cart-pole's budget divided by
+  its size (100 held actions per horizon; 4 states and 1 action).  A node budget proportional to
+  the state dimension as well was tried and dropped: the mountain car (2 states, but swing-ups
+  of dozens of holds) then needed 8 iterations instead of 3 and its phase 2 did not converge.
 - **Everything else is in normalised units**: LWPR's ``init_D`` in sampling half-widths, the
   match tolerance and GAL-MPC's costs in the task's weighted metric, so one value serves all.
 
@@ -52,7 +54,7 @@ __all__ = ["Settings", "derive_settings", "load_settings"]
 # Fractions behind the derived settings (see the module docstring).
 HOLD_FRACTION_OF_HORIZON = 0.01
 NOISE_FRACTION_OF_ACTION = 0.1
-NODES_PER_STATE_AND_HOLD = 10
+NODES_PER_HOLD = 40
 ITERATIONS_PER_INPUT = 30
 EPISODES_PER_INPUT = 5
 
@@ -129,7 +131,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             planner=BlindRRTConfig(
                 n_candidates=10,
                 hold_steps=steps,
-                max_nodes=NODES_PER_STATE_AND_HOLD * plant.state_dim * holds_per_horizon,
+                max_nodes=NODES_PER_HOLD * holds_per_horizon,
                 goal_bias=0.2,
                 goal_region=True,
                 batch_size=16,
