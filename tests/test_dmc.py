@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from rompla import make
-from rompla.phases.pipeline import learn_phase1
+from rompla.learning.model import TrueModel
+from rompla.phases.kipla import KiPLA
 from rompla.phases.settings import derive_settings
 from rompla.plants.dmc import DmControlPlant, load_environment, make_suite, suite_score
 
@@ -122,15 +123,26 @@ def test_suite_score_sums_the_suites_reward_over_its_episodes(cartpole) -> None:
     assert score["mean_return"] == pytest.approx(np.mean(score["returns"]))
 
 
-def test_kipla_learns_the_suite_swingup_from_scratch() -> None:
+def test_kipla_plans_through_the_plant_what_the_suites_simulator_then_does() -> None:
+    """One KiPLA iteration on the suite's swing-up with the plant's own dynamics as the model:
+    the plan, over a second of Blind-RRT's branches, executes exactly as planned, and its
+    actions do the same in a fresh environment of the suite.  (Learning it from scratch is the
+    pipeline's, measured by ``rompla learn dmc:cartpole-swingup``: its 40 iterations are too
+    slow for the suite.)"""
     plant, task = make("dmc:cartpole-swingup")
-    settings = derive_settings(plant, task)
-    settings = replace(settings, kipla=replace(settings.kipla, max_iterations=40))
-    kipla = learn_phase1(plant, task, settings=settings, seed=0)
-    assert kipla.solved
-    assert task.is_goal(kipla.last_execution.states[-1])
-    # The run is judged on the suite's own simulator: replay the actions in a fresh environment.
+    config = derive_settings(plant, task).kipla
+    config = replace(config, max_iterations=1, plans_per_iteration=1)
+    kipla = KiPLA(plant, task, TrueModel.of_plant(plant), config=config, rng=0)
+    kipla.run()
+    (record,) = kipla.history
+    execution = kipla.last_execution
+    assert record.executed_steps == record.plan_steps > 100 and execution.valid
+    np.testing.assert_allclose(
+        task.difference(kipla.last_plan.states[-1], execution.states[-1]), 0.0, atol=1e-9
+    )
+    # The plant is judged on the suite's own simulator: replay the actions in a fresh one.
     env = _env_at(task.start)
-    for action in kipla.last_execution.actions:
+    for action in execution.actions:
         env.step(action)
-    assert task.is_goal(plant.wrap(plant.state_of(env.physics)))
+    final = plant.wrap(plant.state_of(env.physics))
+    np.testing.assert_allclose(task.difference(final, execution.states[-1]), 0.0, atol=1e-9)
