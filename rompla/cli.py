@@ -251,6 +251,38 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    """Every run of a sweep file, then its table (and the spread's PNG, with matplotlib)."""
+    from tqdm import tqdm
+
+    from rompla.sweeps.executor import make_executor
+    from rompla.sweeps.runner import format_table, run_sweep
+    from rompla.sweeps.spec import load_sweep
+
+    spec = load_sweep(args.sweep)
+    executor = make_executor(workers=args.workers, ray=args.ray)
+    with tqdm(total=len(spec.runs), desc="sweep", unit="run", disable=args.quiet) as bar:
+
+        def on_run(run, row) -> None:
+            bar.update(1)
+            if row.get("error"):
+                bar.write(f"{run.name}: {row['error']}")
+
+        try:
+            result = run_sweep(spec, args.out, executor=executor, on_run=on_run)
+        finally:
+            executor.close()
+    print(format_table(result))
+    try:
+        from rompla.viz.plots import plot_sweep
+
+        print(f"wrote {plot_sweep(result, args.out)}")
+    except ValueError as err:  # matplotlib is an optional extra
+        print(f"no spread figure: {err}")
+    errors = sum(bool(r["error"]) for r in result["runs"])
+    return 0 if errors == 0 else 1
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "plant":
         from rompla.bench import plant as bench
@@ -262,23 +294,34 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = bench.run(seeds=args.seeds or 5, quick=args.quick)
     elif args.what == "kipla":
         from rompla.bench import kipla as bench
+        from rompla.sweeps.executor import make_executor
 
-        result = bench.run(
-            task=args.task or "cartpole-swingup",
-            seeds=args.seeds or 10,
-            max_iterations=args.max_iterations,
-        )
+        executor = make_executor(workers=args.workers, ray=args.ray)
+        try:
+            result = bench.run(
+                task=args.task or "cartpole-swingup",
+                seeds=args.seeds or 10,
+                max_iterations=args.max_iterations,
+                executor=executor,
+            )
+        finally:
+            executor.close()
     elif args.what == "generality":
         from rompla.bench import generality as bench
+        from rompla.sweeps.executor import make_executor
 
-        result = bench.run(
-            seed=args.bench_seed,
-            per_kind=args.per_kind,
-            episodes=args.episodes if args.episodes is not None else 50,
-            workers=args.workers,
-            rows_path=args.rows,
-            on_row=lambda row: print(bench.format_row(row), file=sys.stderr, flush=True),
-        )
+        executor = make_executor(workers=args.workers, ray=args.ray)
+        try:
+            result = bench.run(
+                seed=args.bench_seed,
+                per_kind=args.per_kind,
+                episodes=args.episodes if args.episodes is not None else 50,
+                executor=executor,
+                rows_path=args.rows,
+                on_row=lambda row: print(bench.format_row(row), file=sys.stderr, flush=True),
+            )
+        finally:
+            executor.close()
     elif args.what == "closed-loop":
         from rompla.bench import closed_loop as bench
 
@@ -387,6 +430,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="where to write the PNGs (default: DIR)")
     p.set_defaults(run=_cmd_plot)
 
+    p = sub.add_parser("sweep", help="a grid of learning runs from a sweep file, and their table")
+    p.add_argument("sweep", help="the sweep file (TOML: tasks, seeds, [settings], [grid], ...)")
+    p.add_argument("--out", required=True, help="folder of the runs and the table")
+    p.add_argument("--workers", type=int, help="local processes (default: every core)")
+    p.add_argument(
+        "--ray", metavar="ADDRESS", help="run on Ray: 'local' starts it here, or a cluster address"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(run=_cmd_sweep)
+
     p = sub.add_parser(
         "bench", help="benchmarks: plant, lwpr, kipla, planner, closed-loop, generality"
     )
@@ -405,7 +458,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--bench-seed", type=int, default=2026, help="generality: the draws' seed")
     p.add_argument("--per-kind", type=int, default=10, help="generality: systems of each kind")
-    p.add_argument("--workers", type=int, default=2, help="generality: processes")
+    p.add_argument("--workers", type=int, help="kipla, generality: processes (default: every core)")
+    p.add_argument(
+        "--ray", metavar="ADDRESS", help="kipla, generality: run on Ray ('local' or an address)"
+    )
     p.add_argument(
         "--rows",
         metavar="PATH",

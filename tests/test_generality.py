@@ -10,6 +10,7 @@ import pytest
 from rompla.bench.generality import GRAVITY, draw, run, system, why
 from rompla.phases.pipeline import learn
 from rompla.phases.settings import derive_settings
+from rompla.sweeps.executor import LocalExecutor
 
 
 def test_draws_lie_in_the_issues_ranges():
@@ -61,34 +62,42 @@ def _job(infeasible=frozenset()):
 
 def test_infeasible_draws_are_replaced_by_the_next_in_order(tmp_path):
     infeasible = {("cartpole", 1), ("cartpole", 3), ("pendulum", 0)}
-    result = run(seed=5, per_kind=3, episodes=2, workers=2, job=_job(infeasible))
+    result = run(seed=5, per_kind=3, episodes=2, executor=LocalExecutor(2), job=_job(infeasible))
     draws = [(r["kind"], r["draw"]) for r in result["rows"]]
     assert draws == [("cartpole", d) for d in (0, 2, 4)] + [("pendulum", d) for d in (1, 2, 3)]
     assert result["infeasible_draws"] == {"cartpole": 2, "pendulum": 1}
     assert result["learned"] == 4 and result["learned_and_robust"] == 4  # the even draws
     assert result["median"]["phase1_s"] == pytest.approx(2.0)  # of 0, 2, 4, 1, 2, 3
     # the parameters are the seeded stream's, whatever the order the jobs finished in
-    again = run(seed=5, per_kind=3, episodes=2, workers=1, job=_job(infeasible))
+    again = run(seed=5, per_kind=3, episodes=2, executor=LocalExecutor(1), job=_job(infeasible))
     assert again == result
 
 
 def test_a_run_given_its_rows_file_goes_on_where_it_stopped(tmp_path):
     rows = tmp_path / "rows.jsonl"
-    full = run(seed=5, per_kind=2, episodes=2, workers=1, job=_job(), rows_path=rows)
+    full = run(
+        seed=5, per_kind=2, episodes=2, executor=LocalExecutor(1), job=_job(), rows_path=rows
+    )
     lines = rows.read_text().splitlines()
     assert json.loads(lines[0]) == {"bench": "generality", "seed": 5, "episodes": 2}
     assert len(lines) == 1 + 4
     rows.write_text("\n".join(lines[:3]) + "\n")  # "interrupted" after two rows
     seen = []
     resumed = run(
-        seed=5, per_kind=2, episodes=2, workers=1, job=_job(), rows_path=rows, on_row=seen.append
+        seed=5,
+        per_kind=2,
+        episodes=2,
+        executor=LocalExecutor(1),
+        job=_job(),
+        rows_path=rows,
+        on_row=seen.append,
     )
     assert resumed == full
     assert len(rows.read_text().splitlines()) == 1 + 4  # only the two missing rows appended
     assert rows.read_text().splitlines()[:3] == lines[:3]
     assert len(seen) == 4  # the two read back and the two learned
     with pytest.raises(ValueError, match="another bench run"):
-        run(seed=6, per_kind=2, episodes=2, workers=1, job=_job(), rows_path=rows)
+        run(seed=6, per_kind=2, episodes=2, executor=LocalExecutor(1), job=_job(), rows_path=rows)
 
 
 def test_a_failure_says_why():

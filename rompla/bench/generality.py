@@ -14,7 +14,6 @@ import json
 import os
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import replace
 from pathlib import Path
 
@@ -29,6 +28,7 @@ from rompla.planning.blind_rrt import BlindRRT
 from rompla.plants.base import ProcessNoise
 from rompla.plants.builder import cartpole_mjcf, pendulum_mjcf
 from rompla.plants.mujoco_plant import MujocoPlant
+from rompla.sweeps.executor import Executor, JobError, LocalExecutor, run_jobs
 from rompla.tasks.task import Task
 
 __all__ = [
@@ -211,7 +211,7 @@ def run(
     seed: int = 2026,
     per_kind: int = 10,
     episodes: int = 50,
-    workers: int = 2,
+    executor: Executor | None = None,
     rows_path: str | os.PathLike | None = None,
     on_row: Callable[[dict], None] | None = None,
     job: Callable[[str, int, dict, int], dict] = learn_one,
@@ -222,7 +222,8 @@ def run(
         seed: the draws' seed.
         per_kind: feasible systems of each kind.
         episodes: evaluation episodes per learned controller.
-        workers: processes; each system is learned in one.
+        executor: where the systems are learned, one job each (default: a local process per
+            core).
         rows_path: a JSON-lines file each finished row is appended to as it comes; a run given
             the file of an interrupted one goes on where it stopped.
         on_row: called with each finished row (e.g. to print it).
@@ -239,35 +240,62 @@ def run(
         path.write_text(json.dumps(header) + "\n")
     streams = {kind: enumerate(_draws(kind, seed)) for kind in KINDS}
     rows: dict[tuple[str, int], dict] = {}
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        pending = {}
 
-        def submit(kind: str) -> None:
+    def accept(row: dict, *, record: bool) -> None:
+        rows[(row["kind"], row["draw"])] = row
+        if record and path is not None:
+            with path.open("a") as f:
+                f.write(json.dumps(row) + "\n")
+        if on_row is not None:
+            on_row(row)
+
+    def next_draw(kind: str) -> list:
+        """The job of the next draw of ``kind`` to learn, the file's rows taken as they are."""
+        while True:
             index, params = next(streams[kind])
-            if (kind, index) in done:
-                finish(done[(kind, index)], record=False)
-            else:
-                pending[pool.submit(job, kind, index, params, episodes)] = kind
+            if (kind, index) not in done:
+                return [((kind, index), job, (kind, index, params, episodes))]
+            accept(done[(kind, index)], record=False)
+            if not done[(kind, index)]["infeasible"]:
+                return []
 
-        def finish(row: dict, *, record: bool = True) -> None:
-            rows[(row["kind"], row["draw"])] = row
-            if record and path is not None:
-                with path.open("a") as f:
-                    f.write(json.dumps(row) + "\n")
-            if on_row is not None:
-                on_row(row)
-            if row["infeasible"]:
-                submit(row["kind"])  # replaced by the next draw
+    def finished(key: tuple[str, int], row: dict | JobError) -> None:
+        if isinstance(row, JobError):  # reported, not recorded: a rerun tries it again
+            accept(_error_row(*key, row), record=False)
+        else:
+            accept(row, record=True)
 
-        for kind in KINDS:
-            for _ in range(per_kind):
-                submit(kind)
-        while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                pending.pop(future)
-                finish(future.result())
+    def more(key: tuple[str, int], row: dict | JobError) -> list:
+        # an infeasible draw is replaced by the next one
+        return next_draw(key[0]) if isinstance(row, dict) and row["infeasible"] else []
+
+    jobs = [j for kind in KINDS for _ in range(per_kind) for j in next_draw(kind)]
+    owned = executor is None
+    executor = executor or LocalExecutor()
+    try:
+        run_jobs(executor, jobs, on_done=finished, more=more)
+    finally:
+        if owned:
+            executor.close()
     return summarise(seed, [rows[k] for k in sorted(rows, key=lambda k: (KINDS.index(k[0]), k[1]))])
+
+
+def _error_row(kind: str, index: int, error: JobError) -> dict:
+    nan = float("nan")
+    return {
+        "kind": kind,
+        "draw": index,
+        "infeasible": False,
+        "solved": False,
+        "phase1_solved": False,
+        "phase1_s": nan,
+        "phase2_s": nan,
+        "phase1_iterations": 0,
+        "phase2_episodes": 0,
+        "wall_s": nan,
+        "eval_success": None,
+        "why": f"error: {error}",
+    }
 
 
 def summarise(seed: int, rows: list[dict]) -> dict:
@@ -283,7 +311,7 @@ def summarise(seed: int, rows: list[dict]) -> dict:
         "learned": sum(r["solved"] for r in systems),
         "learned_and_robust": len(good),
         "median": {
-            k: float(np.median([r[k] for r in systems])) if systems else float("nan")
+            k: float(np.nanmedian([r[k] for r in systems])) if systems else float("nan")
             for k in ("phase1_s", "phase2_s", "wall_s")
         },
         "rows": systems,

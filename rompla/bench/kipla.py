@@ -11,13 +11,14 @@ from rompla.learning.model import model_size
 from rompla.phases.kipla import KiPLA
 from rompla.phases.pipeline import new_model
 from rompla.phases.settings import derive_settings
+from rompla.sweeps.executor import Executor, JobError, LocalExecutor, run_jobs
 from rompla.tasks.registry import make
 
 __all__ = ["format_table", "run", "run_seed"]
 
 
 def run_seed(
-    task_name: str, seed: int, *, plain: bool = False, max_iterations: int | None = None
+    task_name: str, seed: int, plain: bool = False, max_iterations: int | None = None
 ) -> dict:
     """One KiPLA run from scratch; returns its figures."""
     plant, task = make(task_name)
@@ -52,17 +53,40 @@ def run(
     seeds: int = 10,
     plain: bool = True,
     max_iterations: int | None = None,
+    executor: Executor | None = None,
 ) -> dict:
     """KiPLA with the derived settings over ``seeds`` seeds, and (``plain``) the paper's plain
-    model beside it when the derived model has structure."""
+    model beside it when the derived model has structure; the seeds run on ``executor``
+    (default: a local process per core), each as it would alone."""
     variants = {"derived": False}
     if plain and derive_settings(*make(task)).structure is not None:
         variants["plain"] = True
-    result: dict = {"task": task, "seeds": seeds, "variants": {}}
-    for name, is_plain in variants.items():
-        runs = [
-            run_seed(task, s, plain=is_plain, max_iterations=max_iterations) for s in range(seeds)
-        ]
+    jobs = [
+        ((name, s), run_seed, (task, s, is_plain, max_iterations))
+        for name, is_plain in variants.items()
+        for s in range(seeds)
+    ]
+    done: dict = {}
+    owned = executor is None
+    executor = executor or LocalExecutor()
+    start = time.perf_counter()
+    try:
+        run_jobs(executor, jobs, on_done=done.__setitem__, retries=0)
+    finally:
+        if owned:
+            executor.close()
+    errors = {str(key): str(r) for key, r in done.items() if isinstance(r, JobError)}
+    if errors:
+        raise RuntimeError(f"bench kipla: runs failed: {errors}")
+    result: dict = {
+        "task": task,
+        "seeds": seeds,
+        "workers": executor.workers,
+        "wall_s": time.perf_counter() - start,
+        "variants": {},
+    }
+    for name in variants:
+        runs = [done[(name, s)] for s in range(seeds)]
         result["variants"][name] = {
             "runs": runs,
             "successes": sum(r["success"] for r in runs),
@@ -106,4 +130,5 @@ def format_table(result: dict) -> str:
                 f"{r['wall_s']:>8.1f} {r['planning_s_per_iteration']:>10.2f} {r['final_rfs']:>6.0f}"
             )
         lines.append("")
+    lines.append(f"{result['wall_s']:.0f} s wall clock in all, {result['workers']} worker(s)")
     return "\n".join(lines)

@@ -13,7 +13,7 @@ import numpy as np
 
 from rompla.viz.logger import split_at_wraps
 
-__all__ = ["plot_run"]
+__all__ = ["plot_run", "plot_sweep"]
 
 _WINDOW = 25
 
@@ -170,6 +170,31 @@ def _phase2_errors(plt, summary: dict, out: Path) -> Path:
     ax.set_yscale("log")
     ax.set_title("Phase 2: GAL-MPC tracking error (x: failed episode)")
     path = out / "phase2_errors.png"
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def plot_sweep(result: dict, out_dir: str | os.PathLike) -> Path:
+    """The spread over seeds of each cell of a sweep (its ``sweep.json``): a box of the real
+    interaction and of the wall clock per cell, the runs as dots, failed ones hollow."""
+    plt = _pyplot()
+    cells = list(result["cells"])
+    fig, axes = plt.subplots(1, 2, figsize=(5 + 1.2 * len(cells), 4), squeeze=False)
+    for ax, key, label in zip(
+        axes[0], ("real_interaction_s", "wall_s"), ("real interaction, s", "wall clock, s")
+    ):
+        for i, cell in enumerate(cells):
+            runs = [r for r in result["runs"] if r["cell"] == cell and not r["error"]]
+            values = np.array([r[key] for r in runs], float)
+            if values.size:
+                ax.boxplot(values, positions=[i], widths=0.5, showfliers=False)
+            for r, v in zip(runs, values):
+                ax.plot(i, v, "o", mfc="tab:blue" if r["success"] else "none", mec="tab:blue")
+        ax.set_xticks(range(len(cells)), cells, rotation=20, ha="right", fontsize=8)
+        ax.set_ylabel(label)
+    fig.suptitle(f"{Path(result['sweep']).name}: spread over seeds (hollow: not solved)")
+    path = Path(out_dir) / "spread.png"
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path

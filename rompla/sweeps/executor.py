@@ -1,0 +1,186 @@
+"""Where a sweep's jobs run: in this process, a pool of local processes, or a Ray cluster.
+
+Every executor takes jobs as ``submit(fn, *args) -> concurrent.futures.Future``, so one driver
+loop (:func:`run_jobs`) serves them all.  A job's result is the return value of a picklable,
+module-level function; on Ray it travels back to the driver, so the cluster needs no disk shared
+with it (``shared_disk`` says whether a job may write to the driver's folders itself).
+"""
+
+from __future__ import annotations
+
+import os
+import traceback
+from collections.abc import Callable, Hashable, Iterable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+__all__ = ["Executor", "JobError", "LocalExecutor", "RayExecutor", "make_executor", "run_jobs"]
+
+
+class JobError(RuntimeError):
+    """A job that raised, or whose worker died, after its retries: its last error's text."""
+
+
+class Executor:
+    """The executor protocol: ``submit``, ``restart`` after a broken worker, ``close``."""
+
+    shared_disk: bool = True
+    workers: int = 1
+
+    def submit(self, fn: Callable, *args: Any) -> Future:  # pragma: no cover - protocol
+        raise NotImplementedError
+
+    def restart(self) -> None:
+        """Replace workers that died (a no-op where the backend does it)."""
+
+    def close(self) -> None:
+        """Stop the workers, cancelling jobs not yet started."""
+
+
+class LocalExecutor(Executor):
+    """``workers`` local processes (default: every core); ``workers=1`` runs each job in this
+    process when it is submitted (no pool: tracebacks and debuggers work as usual)."""
+
+    def __init__(self, workers: int | None = None) -> None:
+        workers = (os.cpu_count() or 1) if workers is None else int(workers)
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.workers = workers
+        self._pool = ProcessPoolExecutor(workers) if workers > 1 else None
+
+    def submit(self, fn: Callable, *args: Any) -> Future:
+        if self._pool is not None:
+            return self._pool.submit(fn, *args)
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args))
+        except Exception as err:  # handed to the driver like a worker's
+            future.set_exception(err)
+        return future
+
+    def restart(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = ProcessPoolExecutor(self.workers)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class RayExecutor(Executor):
+    """Jobs as Ray tasks of one CPU each.
+
+    Args:
+        address: ``"local"`` starts a Ray instance on this machine; anything else is the
+            address of a running cluster to join (``ray start --head`` prints it).
+    """
+
+    shared_disk = False
+
+    def __init__(self, address: str = "local") -> None:
+        try:
+            import ray
+        except ImportError as err:
+            raise ValueError(
+                "--ray needs Ray: pip install 'rompla[ray]' (or 'ray[default]')"
+            ) from err
+        self._ray = ray
+        if not ray.is_initialized():
+            ray.init(
+                address=None if address == "local" else address,
+                include_dashboard=False,
+                log_to_driver=False,
+                configure_logging=False,
+            )
+        self.workers = int(ray.cluster_resources().get("CPU", 1))
+        self._tasks: dict[Callable, Any] = {}
+
+    def submit(self, fn: Callable, *args: Any) -> Future:
+        task = self._tasks.get(fn)
+        if task is None:
+            # A task that fails is retried by run_jobs, which also reports it; not by Ray.
+            task = self._tasks[fn] = self._ray.remote(num_cpus=1, max_retries=0)(fn)
+        return task.remote(*args).future()
+
+    def close(self) -> None:
+        self._ray.shutdown()
+
+
+def make_executor(*, workers: int | None = None, ray: str | None = None) -> Executor:
+    """A :class:`RayExecutor` at ``ray`` (``"local"`` or a cluster address) if given, else a
+    :class:`LocalExecutor` of ``workers`` processes (default: every core)."""
+    return RayExecutor(ray) if ray else LocalExecutor(workers)
+
+
+def run_jobs(
+    executor: Executor,
+    jobs: Iterable[tuple[Hashable, Callable, tuple]],
+    *,
+    on_done: Callable[[Hashable, Any], None],
+    more: Callable[[Hashable, Any], Iterable[tuple[Hashable, Callable, tuple]]] | None = None,
+    retries: int = 1,
+) -> None:
+    """Run ``(key, fn, args)`` jobs on ``executor``, calling ``on_done(key, result)`` in this
+    process as each finishes; ``result`` is a :class:`JobError` for a job that still failed after
+    ``retries`` more attempts (a raise, or its worker's death).  ``more(key, result)`` may add
+    jobs as results come.  A failed job is never fatal to the others."""
+    attempts: dict[Hashable, int] = {}
+    pending: dict[Future, tuple[Hashable, Callable, tuple]] = {}
+
+    def submit(job: tuple[Hashable, Callable, tuple]) -> None:
+        attempts[job[0]] = attempts.get(job[0], 0) + 1
+        pending[executor.submit(job[1], *job[2])] = job
+
+    def finish(job: tuple[Hashable, Callable, tuple], result: Any) -> None:
+        on_done(job[0], result)
+        for extra in more(job[0], result) if more is not None else ():
+            submit(extra)
+
+    def isolated(job: tuple[Hashable, Callable, tuple]) -> Any:
+        """Run ``job`` alone, so that a worker's death is its own, with its retries."""
+        for _ in range(retries + 1):
+            result = _outcome(executor.submit(job[1], *job[2]))
+            if result is _BROKEN:
+                executor.restart()
+                result = JobError("its worker process died")
+            if not isinstance(result, JobError):
+                break
+        return result
+
+    for job in jobs:
+        submit(job)
+    while pending:
+        finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+        lost = []
+        for future in finished:
+            job = pending.pop(future)
+            result = _outcome(future)
+            if result is _BROKEN:
+                lost.append(job)
+            elif isinstance(result, JobError) and attempts[job[0]] <= retries:
+                submit(job)
+            else:
+                finish(job, result)
+        if lost:
+            # A dead worker takes its pool and every job in it along, and which job killed it
+            # is unknown: a new pool, and each of those jobs alone.
+            lost += pending.values()
+            pending.clear()
+            executor.restart()
+            for job in lost:
+                finish(job, isolated(job))
+
+
+_BROKEN = object()
+
+
+def _outcome(future: Future) -> Any:
+    """The job's result, a :class:`JobError` with its exception's text, or ``_BROKEN``."""
+    try:
+        return future.result()
+    except BrokenProcessPool:
+        return _BROKEN
+    except Exception as err:  # reported, never fatal to the sweep
+        return JobError("".join(traceback.format_exception_only(type(err), err)).strip())

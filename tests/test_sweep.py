@@ -1,0 +1,187 @@
+"""Sweeps: the same runs wherever they run, failures reported, finished runs never redone."""
+
+import json
+import os
+
+import pytest
+
+from rompla.cli import main
+from rompla.sweeps.executor import JobError, LocalExecutor, RayExecutor, run_jobs
+from rompla.sweeps.runner import learn_run, run_sweep
+from rompla.sweeps.spec import load_sweep
+
+# Four small mountain-car phase-1 runs: two cells of two seeds.
+SWEEP = """
+tasks = ["mountain-car"]
+seeds = [0, 1]
+phase = "1"
+[settings]
+"kipla.max_iterations" = 1
+"kipla.plans_per_iteration" = 1
+kipla.planner.max_nodes = 300
+[grid]
+"kipla.replay_passes" = [0, 1]
+"""
+TIMING = ("wall_s", "planning_s_per_iteration")
+
+
+@pytest.fixture
+def sweep_file(tmp_path):
+    path = tmp_path / "sweep.toml"
+    path.write_text(SWEEP)
+    return path
+
+
+def _figures(result):
+    return [{k: v for k, v in r.items() if k not in TIMING} for r in result["runs"]]
+
+
+def test_a_sweep_file_makes_every_combination(sweep_file):
+    spec = load_sweep(sweep_file)
+    names = [r.name for r in spec.runs]
+    assert names == [
+        f"mountain-car/kipla.replay_passes={p}/seed-{s}" for p in (0, 1) for s in (0, 1)
+    ]
+    _, _, settings = spec.runs[3].settings()
+    assert settings.kipla.replay_passes == 1 and settings.kipla.max_iterations == 1
+    assert settings.kipla.planner.max_nodes == 300  # a dotted key, unquoted
+
+
+def test_the_same_runs_sequentially_in_a_pool_and_on_ray(sweep_file, tmp_path):
+    spec = load_sweep(sweep_file)
+    sequential = run_sweep(spec, tmp_path / "one", executor=LocalExecutor(1))
+    pool = run_sweep(spec, tmp_path / "pool", executor=LocalExecutor(2))
+    assert _figures(pool) == _figures(sequential)
+    assert all(r["error"] is None and r["phase1_iterations"] == 1 for r in pool["runs"])
+    table = json.loads((tmp_path / "pool" / "sweep.json").read_text())
+    assert table["cells"]["mountain-car kipla.replay_passes=0"]["runs"] == 2
+    assert (tmp_path / "pool" / "sweep.csv").read_text().count("\n") == 1 + 4
+    pytest.importorskip("ray", reason="Ray is an optional extra: pip install 'rompla[ray]'")
+    ray = RayExecutor("local")
+    try:
+        on_ray = run_sweep(spec, tmp_path / "ray", executor=ray)
+    finally:
+        ray.close()
+    assert _figures(on_ray) == _figures(sequential)
+    # the run's files came back from the worker: no shared disk needed
+    for run in spec.runs:
+        assert (tmp_path / "ray" / run.name / "phase1" / "state.json").is_file()
+
+
+def _fails_for_seed_1(run, run_dir):
+    if run.seed == 1:
+        raise RuntimeError(f"no luck with seed {run.seed}")
+    return learn_run(run, run_dir)
+
+
+def _dies_for_seed_1(run, run_dir):
+    if run.seed == 1:
+        os._exit(7)
+    return learn_run(run, run_dir)
+
+
+@pytest.mark.parametrize("job", [_fails_for_seed_1, _dies_for_seed_1], ids=["raises", "dies"])
+def test_a_failing_run_is_reported_and_the_others_finish(sweep_file, tmp_path, job):
+    result = run_sweep(load_sweep(sweep_file), tmp_path, executor=LocalExecutor(2), job=job)
+    errors = {r["run"]: r["error"] for r in result["runs"]}
+    failed = {name for name, error in errors.items() if error}
+    assert failed == {n for n in errors if n.endswith("seed-1")}
+    expected = "no luck with seed 1" if job is _fails_for_seed_1 else "worker process died"
+    assert all(expected in errors[name] for name in failed)
+    assert all(r["phase1_iterations"] == 1 for r in result["runs"] if not r["error"])
+    assert all(cell["errors"] == 1 for cell in result["cells"].values())
+
+
+def test_a_failed_job_is_retried_once():
+    calls = []
+
+    def flaky(key):
+        calls.append(key)
+        if key == "b" or calls.count(key) == 1:
+            raise ValueError(f"{key} failed")
+        return key.upper()
+
+    done = {}
+    jobs = [(k, flaky, (k,)) for k in "ab"]
+    run_jobs(LocalExecutor(1), jobs, on_done=lambda k, r: done.__setitem__(k, r))
+    assert done["a"] == "A" and calls.count("a") == 2  # failed once, then done
+    assert isinstance(done["b"], JobError) and "b failed" in str(done["b"])
+    assert calls.count("b") == 2  # one retry, then reported
+
+
+def test_a_sweep_run_again_makes_only_what_is_missing(sweep_file, tmp_path):
+    spec = load_sweep(sweep_file)
+    first = run_sweep(spec, tmp_path, executor=LocalExecutor(1))
+    # "killed" after three runs: the fourth's result is missing, its checkpoint is there
+    last = spec.runs[-1].name
+    (tmp_path / last / "result.json").unlink()
+    made = []
+
+    def recording(run, run_dir):
+        made.append(run.name)
+        return learn_run(run, run_dir)
+
+    again = run_sweep(spec, tmp_path, executor=LocalExecutor(1), job=recording)
+    assert made == [last]
+    assert _figures(again) == _figures(first)  # resumed from its checkpoint, same figures
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('tasks = ["mountain-car"]\nseeds = [0]\nbogus = 1\n', r"unknown field\(s\) \['bogus'\]"),
+        ('tasks = ["mountain-car"]\nseeds = [0, 0]\n', "seeds must be a list of distinct"),
+        ("tasks = []\nseeds = [0]\n", "tasks must be a non-empty list"),
+        ('tasks = ["no-such-task"]\nseeds = [0]\n', "unknown task"),
+        ('tasks = ["mountain-car"]\nseeds = [0]\nphase = "3"\n', "phase must be one of"),
+        (
+            'tasks = ["mountain-car"]\nseeds = [0]\n[grid]\n"kipla.bogus" = [1]\n',
+            r"unknown field\(s\) \['bogus'\] in settings.kipla",
+        ),
+        ('tasks = ["mountain-car"]\nseeds = [0]\n[grid]\n"kipla.replay_passes" = 1\n', "list"),
+        (
+            'tasks = ["mountain-car"]\nseeds = [0]\n[evaluation]\nepisodes = -1\n',
+            "episodes must be an integer >= 0",
+        ),
+        ("tasks = [", "not a TOML sweep file"),
+    ],
+)
+def test_a_malformed_sweep_file_is_named(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=message):
+        load_sweep(path)
+
+
+def test_missing_files_are_named(tmp_path):
+    with pytest.raises(FileNotFoundError, match="sweep file not found"):
+        load_sweep(tmp_path / "none.toml")
+    path = tmp_path / "sweep.toml"
+    path.write_text('tasks = [{mjcf = "robot.xml", task = "task.toml"}]\nseeds = [0]\n')
+    with pytest.raises(FileNotFoundError, match="mjcf file not found"):
+        load_sweep(path)
+
+
+def test_the_command_line_sweep(sweep_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["sweep", str(sweep_file), "--out", str(out), "--workers", "2", "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "| mountain-car kipla.replay_passes=1 |" in printed
+    assert (out / "sweep.md").is_file() and (out / "spread.png").is_file()
+
+
+def test_bench_kipla_gives_the_same_seeds_in_a_pool():
+    from rompla.bench import kipla
+
+    def runs(workers):
+        result = kipla.run(
+            task="mountain-car", seeds=2, max_iterations=1, executor=LocalExecutor(workers)
+        )
+        assert result["workers"] == workers
+        return [
+            {k: v for k, v in r.items() if k not in TIMING}
+            for r in result["variants"]["derived"]["runs"]
+        ]
+
+    alone, pooled = runs(1), runs(2)
+    assert pooled == alone and [r["seed"] for r in alone] == [0, 1]
