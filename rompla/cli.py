@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -255,23 +256,21 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     """Every run of a sweep file, then its table (and the spread's PNG, with matplotlib)."""
     from tqdm import tqdm
 
-    from rompla.sweeps.executor import make_executor
     from rompla.sweeps.runner import format_table, run_sweep
     from rompla.sweeps.spec import load_sweep
 
     spec = load_sweep(args.sweep)
-    executor = make_executor(workers=args.workers, ray=args.ray)
-    with tqdm(total=len(spec.runs), desc="sweep", unit="run", disable=args.quiet) as bar:
+    with (
+        _executor(args) as executor,
+        tqdm(total=len(spec.runs), desc="sweep", unit="run", disable=args.quiet) as bar,
+    ):
 
         def on_run(run, row) -> None:
             bar.update(1)
             if row.get("error"):
                 bar.write(f"{run.name}: {row['error']}")
 
-        try:
-            result = run_sweep(spec, args.out, executor=executor, on_run=on_run)
-        finally:
-            executor.close()
+        result = run_sweep(spec, args.out, executor=executor, on_run=on_run)
     print(format_table(result))
     try:
         from rompla.viz.plots import plot_sweep
@@ -281,6 +280,18 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         print(f"no spread figure: {err}")
     errors = sum(bool(r["error"]) for r in result["runs"])
     return 0 if errors == 0 else 1
+
+
+@contextlib.contextmanager
+def _executor(args: argparse.Namespace):
+    """The executor ``--workers``/``--ray`` ask for, closed afterwards."""
+    from rompla.sweeps.executor import make_executor
+
+    executor = make_executor(workers=args.workers, ray=args.ray)
+    try:
+        yield executor
+    finally:
+        executor.close()
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -294,24 +305,18 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = bench.run(seeds=args.seeds or 5, quick=args.quick)
     elif args.what == "kipla":
         from rompla.bench import kipla as bench
-        from rompla.sweeps.executor import make_executor
 
-        executor = make_executor(workers=args.workers, ray=args.ray)
-        try:
+        with _executor(args) as executor:
             result = bench.run(
                 task=args.task or "cartpole-swingup",
                 seeds=args.seeds or 10,
                 max_iterations=args.max_iterations,
                 executor=executor,
             )
-        finally:
-            executor.close()
     elif args.what == "generality":
         from rompla.bench import generality as bench
-        from rompla.sweeps.executor import make_executor
 
-        executor = make_executor(workers=args.workers, ray=args.ray)
-        try:
+        with _executor(args) as executor:
             result = bench.run(
                 seed=args.bench_seed,
                 per_kind=args.per_kind,
@@ -320,17 +325,17 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 rows_path=args.rows,
                 on_row=lambda row: print(bench.format_row(row), file=sys.stderr, flush=True),
             )
-        finally:
-            executor.close()
     elif args.what == "closed-loop":
         from rompla.bench import closed_loop as bench
 
-        result = bench.run(
-            task=args.task or "cartpole-swingup",
-            seeds=args.seeds or 3,
-            first_seed=args.first_seed,
-            episodes=args.episodes if args.episodes is not None else 100,
-        )
+        with _executor(args) as executor:
+            result = bench.run(
+                task=args.task or "cartpole-swingup",
+                seeds=args.seeds or 3,
+                first_seed=args.first_seed,
+                episodes=args.episodes if args.episodes is not None else 100,
+                executor=executor,
+            )
     else:
         from rompla.bench import planner as bench
 
@@ -458,9 +463,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--bench-seed", type=int, default=2026, help="generality: the draws' seed")
     p.add_argument("--per-kind", type=int, default=10, help="generality: systems of each kind")
-    p.add_argument("--workers", type=int, help="kipla, generality: processes (default: every core)")
     p.add_argument(
-        "--ray", metavar="ADDRESS", help="kipla, generality: run on Ray ('local' or an address)"
+        "--workers",
+        type=int,
+        help="kipla, closed-loop, generality: processes (default: every core)",
+    )
+    p.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        help="kipla, closed-loop, generality: run on Ray ('local' or an address)",
     )
     p.add_argument(
         "--rows",

@@ -22,6 +22,7 @@ from rompla.phases.episodes import evaluate
 from rompla.phases.pipeline import learn
 from rompla.phases.settings import derive_settings
 from rompla.plants.base import ProcessNoise
+from rompla.sweeps.executor import Executor, JobError, LocalExecutor, run_jobs
 from rompla.tasks.registry import make
 
 __all__ = ["format_table", "run"]
@@ -60,6 +61,7 @@ def run(
     noise: tuple[float, ...] = (0.5, 1.0, 2.0),
     start_noise: float = 0.5,
     active_K: float | None = 5.0,
+    executor: Executor | None = None,
 ) -> dict:
     """Learn from scratch for each seed and evaluate.
 
@@ -72,60 +74,85 @@ def run(
         start_noise: start perturbation std in units of the goal tolerance, applied at the
             middle noise level as an extra condition (0: none).
         active_K: also rerun phase 2 from the same phase-1 model with this K (None: skip).
+        executor: where the seeds run, one job each (default: a local process per core).
     """
-    results = []
-    settings = derive_settings(*make(task))
-    for seed in range(first_seed, first_seed + seeds):
-        plant, spec = make(task)
-        start = time.perf_counter()
-        learned = learn(plant, spec, seed=seed)
-        wall = time.perf_counter() - start
-        row = {"seed": seed, **learned.summary, "wall_s": wall}
-        if learned.controller is None:
-            results.append(row)
-            continue
-        controller = learned.controller
-        one_step = Controller.for_plant(
-            controller.model,
-            plant,
-            spec,
-            controller.reference_times,
-            controller.reference_states,
-            config=replace(controller.config, mode="one_step"),
-            rng=seed,
-        )
-        replay = _OpenLoop(learned.kipla.last_plan.actions)
-        row["eval"] = {}
-        for sigma in noise:
-            cell = {}
-            for name, ctrl in (
-                ("horizon", controller),
-                ("one_step", one_step),
-                ("open_loop", replay),
-            ):
-                cell[name] = evaluate(
-                    ctrl, _plants(task, sigma), spec, episodes=episodes, rng=1000 + seed
-                )
-            row["eval"][f"{sigma:g}N"] = cell
-        if start_noise:
-            mid = noise[len(noise) // 2]
-            row["eval"][f"{mid:g}N+start"] = {
-                "horizon": evaluate(
-                    controller,
-                    _plants(task, mid),
-                    spec,
-                    episodes=episodes,
-                    start_noise=start_noise * spec.tolerance,
-                    rng=2000 + seed,
-                )
-            }
-        # Controller step latency as measured over the middle noise level's episodes.
-        middle = row["eval"][f"{noise[len(noise) // 2]:g}N"]
-        row["latency_us"] = {m: 1e3 * middle[m]["mean_act_ms"] for m in ("horizon", "one_step")}
-        if active_K is not None:
-            row["active_learning"] = _active(learned, task, seed, active_K, settings, episodes)
-        results.append(row)
+    seed_list = list(range(first_seed, first_seed + seeds))
+    jobs = [
+        (s, run_seed, (task, s, episodes, tuple(noise), start_noise, active_K)) for s in seed_list
+    ]
+    done: dict = {}
+    owned = executor is None
+    executor = executor or LocalExecutor()
+    try:
+        run_jobs(executor, jobs, on_done=done.__setitem__, retries=0)
+    finally:
+        if owned:
+            executor.close()
+    errors = {s: str(r) for s, r in done.items() if isinstance(r, JobError)}
+    if errors:
+        raise RuntimeError(f"bench closed-loop: seeds failed: {errors}")
+    results = [done[s] for s in seed_list]
     return {"task": task, "episodes": episodes, "noise": list(noise), "runs": results}
+
+
+def run_seed(
+    task: str,
+    seed: int,
+    episodes: int,
+    noise: tuple[float, ...],
+    start_noise: float,
+    active_K: float | None,
+) -> dict:
+    """One seed of :func:`run`: learn from scratch, then every evaluation."""
+    settings = derive_settings(*make(task))
+    plant, spec = make(task)
+    start = time.perf_counter()
+    learned = learn(plant, spec, seed=seed)
+    wall = time.perf_counter() - start
+    row = {"seed": seed, **learned.summary, "wall_s": wall}
+    if learned.controller is None:
+        return row
+    controller = learned.controller
+    one_step = Controller.for_plant(
+        controller.model,
+        plant,
+        spec,
+        controller.reference_times,
+        controller.reference_states,
+        config=replace(controller.config, mode="one_step"),
+        rng=seed,
+    )
+    replay = _OpenLoop(learned.kipla.last_plan.actions)
+    row["eval"] = {}
+    for sigma in noise:
+        cell = {}
+        for name, ctrl in (
+            ("horizon", controller),
+            ("one_step", one_step),
+            ("open_loop", replay),
+        ):
+            cell[name] = evaluate(
+                ctrl, _plants(task, sigma), spec, episodes=episodes, rng=1000 + seed
+            )
+        row["eval"][f"{sigma:g}N"] = cell
+    if start_noise:
+        mid = noise[len(noise) // 2]
+        row["eval"][f"{mid:g}N+start"] = {
+            "horizon": evaluate(
+                controller,
+                _plants(task, mid),
+                spec,
+                episodes=episodes,
+                start_noise=start_noise * spec.tolerance,
+                rng=2000 + seed,
+            )
+        }
+    # Controller step latency as measured over the middle noise level's episodes.
+    middle = row["eval"][f"{noise[len(noise) // 2]:g}N"]
+    row["latency_us"] = {m: 1e3 * middle[m]["mean_act_ms"] for m in ("horizon", "one_step")}
+    if active_K is not None:
+        row["active_learning"] = _active(learned, task, seed, active_K, settings, episodes)
+    return row
 
 
 def _active(learned, task: str, seed: int, K: float, settings, episodes: int) -> dict:
