@@ -41,6 +41,8 @@ fall coming at the top; horizon and hybrid modes can hold the goal.
 
 from __future__ import annotations
 
+import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -84,6 +86,9 @@ class GALMPCConfig:
             norm of ``task.tolerance``.
         finish_in_goal: once the state is in the goal region the reference counts as done (the
             index jumps to its end).
+        latency_s: the time one control step may take, s: generations stop when the next
+            would not fit by the longest one so far (at least one runs).  None: no limit, so
+            the same seed gives the same actions whatever the machine.
     """
 
     mode: str = "horizon"
@@ -102,6 +107,7 @@ class GALMPCConfig:
     search_window: float = 0.5
     advance_tolerance: float | None = None
     finish_in_goal: bool = True
+    latency_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -123,6 +129,8 @@ class GALMPCConfig:
                 raise ValueError(f"GALMPCConfig.{name} must be finite and >= 0, got {value!r}")
         if self.advance_tolerance is not None and not self.advance_tolerance >= 0:
             raise ValueError(f"advance_tolerance must be >= 0, got {self.advance_tolerance!r}")
+        if self.latency_s is not None and not self.latency_s > 0:
+            raise ValueError(f"latency_s must be > 0 or None, got {self.latency_s!r}")
 
     @property
     def horizon_steps(self) -> int:
@@ -330,7 +338,30 @@ class GALMPC:
         # controller saved or checkpointed between episodes continues identically.
         self._opt_one: GeneticOptimizer | None = None
         self._opt_horizon: GeneticOptimizer | None = None
+        # What the latency budget did this episode (see GALMPCConfig.latency_s).
+        self.last_generations = 0
+        self.budget_cuts = 0  # steps whose generations the budget cut short
+        self.late_steps = 0  # steps whose generations took longer than the budget
         return self
+
+    def _generations(self, ga: GeneticConfig) -> Iterator[int]:
+        """The generations of one control step: ``ga.max_generations`` of them, fewer when the
+        next would overrun ``config.latency_s`` (anytime: the best so far is acted on)."""
+        budget = self.config.latency_s
+        start = time.perf_counter()
+        longest = 0.0
+        ran = 0
+        for g in range(ga.max_generations):
+            if budget is not None and g and time.perf_counter() - start + longest > budget:
+                self.budget_cuts += 1
+                break
+            t = time.perf_counter()
+            yield g
+            longest = max(longest, time.perf_counter() - t)
+            ran += 1
+        self.last_generations = ran
+        if budget is not None and time.perf_counter() - start > budget:
+            self.late_steps += 1
 
     def act(self, state: np.ndarray) -> np.ndarray:
         """The action (nu,) for ``state`` (nx,)."""
@@ -367,7 +398,7 @@ class GALMPC:
         opt.reset(candidates=self._last_action[None])
         starts = np.broadcast_to(state, (ga.population, self.nx))
         best_prediction = None
-        for _ in range(ga.max_generations):
+        for _ in self._generations(ga):
             actions = opt.ask()
             predicted, std = rollout(self.model, starts, actions[None], return_std=True)
             predicted, std = predicted[0], std[0]
@@ -423,7 +454,7 @@ class GALMPC:
         else:
             opt.reset(candidates=self._plan, costs=self._plan_costs)
         best_predicted = None
-        for _ in range(ga.max_generations):
+        for _ in self._generations(ga):
             plans = opt.ask()
             costs, predicted = self.horizon_cost(state, plans, targets)
             f_before = opt.result.f_best
