@@ -310,6 +310,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             result = bench.run(
                 task=args.task or "cartpole-swingup",
                 seeds=args.seeds or 10,
+                plain=not args.no_plain,
                 max_iterations=args.max_iterations,
                 executor=executor,
             )
@@ -454,6 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", help="task to measure (plant, kipla; default cartpole-swingup)")
     p.add_argument("--seeds", type=int, help="seeds (lwpr: 5, kipla: 10)")
     p.add_argument("--max-iterations", type=int, help="kipla: override the iteration budget")
+    p.add_argument(
+        "--no-plain", action="store_true", help="kipla: the derived model only, not the plain one"
+    )
     p.add_argument("--trials", type=int, default=20, help="planner: trials per planner")
     p.add_argument("--first-seed", type=int, default=0, help="closed-loop: the first seed")
     p.add_argument(
