@@ -88,6 +88,8 @@ class RayExecutor(Executor):
             ) from err
         self._ray = ray
         if not ray.is_initialized():
+            # Ray reports usage statistics by default; rompla does not, unless the user says so.
+            os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
             ray.init(
                 address=None if address == "local" else address,
                 include_dashboard=False,
