@@ -2,6 +2,10 @@
 
 import json
 import os
+import signal
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -185,3 +189,45 @@ def test_bench_kipla_gives_the_same_seeds_in_a_pool():
 
     alone, pooled = runs(1), runs(2)
     assert pooled == alone and [r["seed"] for r in alone] == [0, 1]
+
+
+KILLABLE = """
+import time
+from rompla.sweeps.executor import LocalExecutor
+from rompla.sweeps.runner import learn_run, run_sweep
+from rompla.sweeps.spec import load_sweep
+
+def job(run, run_dir):
+    result = learn_run(run, run_dir)
+    if run.seed == 1:
+        time.sleep(600)  # killed here: the run is learned, checkpointed and not recorded
+    return result
+
+run_sweep(load_sweep({sweep!r}), {out!r}, executor=LocalExecutor(1), job=job)
+"""
+
+
+def test_a_killed_sweep_resumes_without_redoing_finished_runs(sweep_file, tmp_path):
+    """A sweep's process is killed (SIGKILL) after its first run, in its second; the command
+    then makes the rest, the second from its checkpoint, and leaves the first as it was."""
+    out = tmp_path / "out"
+    spec = load_sweep(sweep_file)
+    first, second = (out / r.name / "result.json" for r in spec.runs[:2])
+    script = KILLABLE.format(sweep=str(sweep_file), out=str(out))
+    process = subprocess.Popen([sys.executable, "-c", script])
+    deadline = time.monotonic() + 300
+    while not (second.parent / "phase1.json").is_file() and time.monotonic() < deadline:
+        assert process.poll() is None
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert first.is_file() and not second.is_file()
+    text, stamp = first.read_text(), first.stat().st_mtime_ns
+    command = ["sweep", str(sweep_file), "--out", str(out), "--workers", "1", "--quiet"]
+    assert main(command) == 0
+    assert first.read_text() == text and first.stat().st_mtime_ns == stamp
+    resumed = json.loads(second.read_text())
+    alone = run_sweep(spec, tmp_path / "whole", executor=LocalExecutor(1))
+    assert {k: v for k, v in resumed.items() if k not in TIMING} == {
+        k: v for k, v in alone["runs"][1].items() if k not in (*TIMING, "run", "cell", "seed")
+    }

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import traceback
+from collections import deque
 from collections.abc import Callable, Hashable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -127,18 +128,25 @@ def run_jobs(
     """Run ``(key, fn, args)`` jobs on ``executor``, calling ``on_done(key, result)`` in this
     process as each finishes; ``result`` is a :class:`JobError` for a job that still failed after
     ``retries`` more attempts (a raise, or its worker's death).  ``more(key, result)`` may add
-    jobs as results come.  A failed job is never fatal to the others."""
+    jobs as results come.  A failed job is never fatal to the others.
+
+    Only as many jobs as the executor has workers are in flight: each result is handed over as
+    soon as it comes, also by an executor that runs a job when it is submitted."""
     attempts: dict[Hashable, int] = {}
     pending: dict[Future, tuple[Hashable, Callable, tuple]] = {}
+    queue = deque(jobs)
 
     def submit(job: tuple[Hashable, Callable, tuple]) -> None:
         attempts[job[0]] = attempts.get(job[0], 0) + 1
         pending[executor.submit(job[1], *job[2])] = job
 
+    def fill() -> None:
+        while queue and len(pending) < max(1, executor.workers):
+            submit(queue.popleft())
+
     def finish(job: tuple[Hashable, Callable, tuple], result: Any) -> None:
         on_done(job[0], result)
-        for extra in more(job[0], result) if more is not None else ():
-            submit(extra)
+        queue.extendleft(reversed(list(more(job[0], result) if more is not None else ())))
 
     def isolated(job: tuple[Hashable, Callable, tuple]) -> Any:
         """Run ``job`` alone, so that a worker's death is its own, with its retries."""
@@ -151,8 +159,7 @@ def run_jobs(
                 break
         return result
 
-    for job in jobs:
-        submit(job)
+    fill()
     while pending:
         finished, _ = wait(pending, return_when=FIRST_COMPLETED)
         lost = []
@@ -173,6 +180,7 @@ def run_jobs(
             executor.restart()
             for job in lost:
                 finish(job, isolated(job))
+        fill()
 
 
 _BROKEN = object()
