@@ -14,6 +14,7 @@ import csv
 import io
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -134,6 +135,8 @@ def run_sweep(
         if isinstance(result, JobError):
             row = {"error": str(result)}
         else:
+            if result["files"]:  # a remote run's whole folder: nothing stale of an older attempt
+                shutil.rmtree(folder, ignore_errors=True)
             for relative, data in result["files"].items():
                 path = folder / relative
                 path.parent.mkdir(parents=True, exist_ok=True)
