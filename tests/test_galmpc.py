@@ -1,6 +1,5 @@
 """GAL-MPC: reference selection, eq. 4 with and without active learning, horizon balancing."""
 
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -8,6 +7,7 @@ import pytest
 
 import rompla
 from rompla import ProcessNoise, Task
+from rompla.control import galmpc
 from rompla.control.galmpc import GALMPC, GALMPCConfig
 from rompla.control.genetic import GeneticConfig
 from rompla.learning.model import LWPRModel, TrueModel
@@ -364,30 +364,39 @@ def test_bad_inputs():
 
 
 class _SlowModel(PointModel):
-    """The point model, taking ``seconds`` per prediction."""
+    """The point model, taking ``seconds`` of ``clock`` per prediction."""
 
-    def __init__(self, seconds):
+    def __init__(self, seconds, clock):
         super().__init__()
-        self.seconds = seconds
+        self.seconds, self.clock = seconds, clock
 
     def predict_next(self, states, actions, *, return_std=False):
-        time.sleep(self.seconds)
+        self.clock.now += self.seconds
         return super().predict_next(states, actions, return_std=return_std)
 
 
-def test_the_latency_budget_cuts_the_generations_short():
-    # 10 generations of 5 ms would take 50 ms; the budget is 18 ms
-    ctl = point_controller(model=_SlowModel(0.005), generations=10, latency_s=0.018)
+class _FakeClock:
+    now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+def test_the_latency_budget_cuts_the_generations_short(monkeypatch):
+    clock = _FakeClock()
+    monkeypatch.setattr(galmpc, "_clock", clock)
+    # 10 generations of 5 ms would take 50 ms; the budget of 18 ms fits three
+    ctl = point_controller(model=_SlowModel(0.005, clock), generations=10, latency_s=0.018)
     for k in range(5):
         ctl.act(np.array([0.1 * k, 1.0]))
-        assert 1 <= ctl.last_generations <= 3
+        assert ctl.last_generations == 3
     assert ctl.budget_cuts == 5 and ctl.late_steps == 0
     # a budget below one generation: one runs, and the step is reported late
-    tight = point_controller(model=_SlowModel(0.005), generations=10, latency_s=0.001)
+    tight = point_controller(model=_SlowModel(0.005, clock), generations=10, latency_s=0.001)
     tight.act(np.zeros(2))
     assert tight.last_generations == 1 and tight.late_steps == 1
     # no budget: all generations, and the same seed gives the same actions
-    free = [point_controller(model=_SlowModel(0.0), generations=10) for _ in range(2)]
+    free = [point_controller(model=_SlowModel(0.005, clock), generations=10) for _ in range(2)]
     actions = [[c.act(np.array([0.1 * k, 1.0])) for k in range(5)] for c in free]
     assert free[0].last_generations == 10 and free[0].budget_cuts == 0
     np.testing.assert_array_equal(actions[0], actions[1])

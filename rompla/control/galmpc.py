@@ -155,6 +155,10 @@ class GALMPCConfig:
         return cls(**values)
 
 
+# The latency budget's clock (a test replaces it with one its fake model advances).
+_clock = time.perf_counter
+
+
 class TrackingCost:
     """Eq. 4 along predicted states, plus horizon mode's rail penalty.
 
@@ -348,19 +352,19 @@ class GALMPC:
         """The generations of one control step: ``ga.max_generations`` of them, fewer when the
         next would overrun ``config.latency_s`` (anytime: the best so far is acted on)."""
         budget = self.config.latency_s
-        start = time.perf_counter()
+        start = _clock()
         longest = 0.0
         ran = 0
         for g in range(ga.max_generations):
-            if budget is not None and g and time.perf_counter() - start + longest > budget:
+            if budget is not None and g and _clock() - start + longest > budget:
                 self.budget_cuts += 1
                 break
-            t = time.perf_counter()
+            t = _clock()
             yield g
-            longest = max(longest, time.perf_counter() - t)
+            longest = max(longest, _clock() - t)
             ran += 1
         self.last_generations = ran
-        if budget is not None and time.perf_counter() - start > budget:
+        if budget is not None and _clock() - start > budget:
             self.late_steps += 1
 
     def act(self, state: np.ndarray) -> np.ndarray:
