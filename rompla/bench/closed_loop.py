@@ -22,7 +22,7 @@ from rompla.phases.episodes import evaluate
 from rompla.phases.pipeline import learn
 from rompla.phases.settings import derive_settings
 from rompla.plants.base import ProcessNoise
-from rompla.sweeps.executor import Executor, JobError, LocalExecutor, run_jobs
+from rompla.sweeps.executor import Executor, map_jobs, or_local
 from rompla.tasks.registry import make
 
 __all__ = ["format_table", "run"]
@@ -80,17 +80,8 @@ def run(
     jobs = [
         (s, run_seed, (task, s, episodes, tuple(noise), start_noise, active_K)) for s in seed_list
     ]
-    done: dict = {}
-    owned = executor is None
-    executor = executor or LocalExecutor()
-    try:
-        run_jobs(executor, jobs, on_done=done.__setitem__, retries=0)
-    finally:
-        if owned:
-            executor.close()
-    errors = {s: str(r) for s, r in done.items() if isinstance(r, JobError)}
-    if errors:
-        raise RuntimeError(f"bench closed-loop: seeds failed: {errors}")
+    with or_local(executor) as executor:
+        done = map_jobs(executor, jobs, what="bench closed-loop")
     results = [done[s] for s in seed_list]
     return {"task": task, "episodes": episodes, "noise": list(noise), "runs": results}
 

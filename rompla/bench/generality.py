@@ -28,7 +28,7 @@ from rompla.planning.blind_rrt import BlindRRT
 from rompla.plants.base import ProcessNoise
 from rompla.plants.builder import cartpole_mjcf, pendulum_mjcf
 from rompla.plants.mujoco_plant import MujocoPlant
-from rompla.sweeps.executor import Executor, JobError, LocalExecutor, run_jobs
+from rompla.sweeps.executor import Executor, JobError, or_local, run_jobs
 from rompla.tasks.task import Task
 
 __all__ = [
@@ -270,13 +270,8 @@ def run(
         return next_draw(key[0]) if isinstance(row, dict) and row["infeasible"] else []
 
     jobs = [j for kind in KINDS for _ in range(per_kind) for j in next_draw(kind)]
-    owned = executor is None
-    executor = executor or LocalExecutor()
-    try:
+    with or_local(executor) as executor:
         run_jobs(executor, jobs, on_done=finished, more=more)
-    finally:
-        if owned:
-            executor.close()
     return summarise(seed, [rows[k] for k in sorted(rows, key=lambda k: (KINDS.index(k[0]), k[1]))])
 
 

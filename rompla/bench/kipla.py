@@ -11,7 +11,7 @@ from rompla.learning.model import model_size
 from rompla.phases.kipla import KiPLA
 from rompla.phases.pipeline import new_model
 from rompla.phases.settings import derive_settings
-from rompla.sweeps.executor import Executor, JobError, LocalExecutor, run_jobs
+from rompla.sweeps.executor import Executor, map_jobs, or_local
 from rompla.tasks.registry import make
 
 __all__ = ["format_table", "run", "run_seed"]
@@ -66,18 +66,9 @@ def run(
         for name, is_plain in variants.items()
         for s in range(seeds)
     ]
-    done: dict = {}
-    owned = executor is None
-    executor = executor or LocalExecutor()
     start = time.perf_counter()
-    try:
-        run_jobs(executor, jobs, on_done=done.__setitem__, retries=0)
-    finally:
-        if owned:
-            executor.close()
-    errors = {str(key): str(r) for key, r in done.items() if isinstance(r, JobError)}
-    if errors:
-        raise RuntimeError(f"bench kipla: runs failed: {errors}")
+    with or_local(executor) as executor:
+        done = map_jobs(executor, jobs, what="bench kipla")
     result: dict = {
         "task": task,
         "seeds": seeds,

@@ -8,15 +8,25 @@ with it (``shared_disk`` says whether a job may write to the driver's folders it
 
 from __future__ import annotations
 
+import contextlib
 import os
 import traceback
 from collections import deque
-from collections.abc import Callable, Hashable, Iterable
+from collections.abc import Callable, Hashable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-__all__ = ["Executor", "JobError", "LocalExecutor", "RayExecutor", "make_executor", "run_jobs"]
+__all__ = [
+    "Executor",
+    "JobError",
+    "LocalExecutor",
+    "RayExecutor",
+    "make_executor",
+    "map_jobs",
+    "or_local",
+    "run_jobs",
+]
 
 
 class JobError(RuntimeError):
@@ -115,6 +125,35 @@ def make_executor(*, workers: int | None = None, ray: str | None = None) -> Exec
     """A :class:`RayExecutor` at ``ray`` (``"local"`` or a cluster address) if given, else a
     :class:`LocalExecutor` of ``workers`` processes (default: every core)."""
     return RayExecutor(ray) if ray else LocalExecutor(workers)
+
+
+@contextlib.contextmanager
+def or_local(executor: Executor | None) -> Iterator[Executor]:
+    """``executor`` as it is, or (None) a :class:`LocalExecutor` of every core, closed after."""
+    if executor is not None:
+        yield executor
+        return
+    local = LocalExecutor()
+    try:
+        yield local
+    finally:
+        local.close()
+
+
+def map_jobs(
+    executor: Executor, jobs: Iterable[tuple[Hashable, Callable, tuple]], *, what: str
+) -> dict:
+    """Every job's result by key, once all have run (no retries).
+
+    Raises:
+        RuntimeError: naming ``what`` and each job that failed, with its error.
+    """
+    done: dict = {}
+    run_jobs(executor, jobs, on_done=done.__setitem__, retries=0)
+    errors = {str(key): str(r) for key, r in done.items() if isinstance(r, JobError)}
+    if errors:
+        raise RuntimeError(f"{what}: runs failed: {errors}")
+    return done
 
 
 def run_jobs(

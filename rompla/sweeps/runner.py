@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from rompla.persistence import write_json
-from rompla.sweeps.executor import Executor, JobError, LocalExecutor, run_jobs
+from rompla.sweeps.executor import Executor, JobError, or_local, run_jobs
 from rompla.sweeps.spec import RunSpec, SweepSpec
 
 __all__ = ["FIGURES", "learn_run", "run_sweep", "table"]
@@ -120,8 +120,6 @@ def run_sweep(
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    owned = executor is None
-    executor = executor or LocalExecutor()
     runs = {run.name: run for run in spec.runs}
     rows: dict[str, dict] = {}
 
@@ -145,20 +143,17 @@ def run_sweep(
             write_json(folder / RESULT_FILE, row)  # last: the run is finished
         record(name, row)
 
-    todo = []
-    for name, run in runs.items():
-        finished = out / name / RESULT_FILE
-        if finished.is_file():
-            record(name, json.loads(finished.read_text()))
-            continue
-        (out / name).mkdir(parents=True, exist_ok=True)
-        run_dir = str(out / name) if executor.shared_disk else None
-        todo.append((name, job, (run, run_dir)))
-    try:
+    with or_local(executor) as executor:
+        todo = []
+        for name, run in runs.items():
+            finished = out / name / RESULT_FILE
+            if finished.is_file():
+                record(name, json.loads(finished.read_text()))
+                continue
+            (out / name).mkdir(parents=True, exist_ok=True)
+            run_dir = str(out / name) if executor.shared_disk else None
+            todo.append((name, job, (run, run_dir)))
         run_jobs(executor, todo, on_done=done)
-    finally:
-        if owned:
-            executor.close()
     result = table(spec, rows)
     write_json(out / "sweep.json", result)
     (out / "sweep.csv").write_text(_csv(result))
