@@ -211,9 +211,11 @@ def test_horizon_mode_one_call_per_period_and_deterministic():
     np.testing.assert_array_equal(actions[0], actions[1])
 
 
-def test_the_populations_compiled_rollout_costs_what_each_plan_stepped_alone_costs():
+@pytest.mark.parametrize("K", [0.0, 0.5])
+def test_the_populations_compiled_cost_is_what_each_plan_stepped_alone_costs(K):
     """Oracle: each candidate plan stepped through ``predict_next`` on its own, period by period,
-    its eq.-4 stage costs (active-learning bonus on) and rail penalties summed."""
+    its eq.-4 stage costs (with and without the active-learning bonus) and rail penalties
+    summed; the one-step cost (no rail) likewise."""
     plant, task = rompla.make("cartpole-swingup")
     rng = np.random.default_rng(4)
     states = task.sample(rng, 2000)
@@ -222,19 +224,30 @@ def test_the_populations_compiled_rollout_costs_what_each_plan_stepped_alone_cos
         states, actions, TrueModel.cartpole(plant).predict_next(states, actions)
     )
     ref = np.linspace(task.start, task.goal, 30)
-    config = GALMPCConfig(mode="horizon", K=0.5, horizon_blocks=4, block_steps=3)
+    config = GALMPCConfig(mode="horizon", K=K, horizon_blocks=4, block_steps=3)
     ctl = GALMPC.for_plant(model, plant, task, 0.02 * np.arange(30), ref, config=config, rng=0)
-    state = np.array([-2.5, 1.0, 0.5, 1.8])
+    state = np.zeros(4)
+    state[plant.state_names.index("theta")] = -2.5
+    state[plant.state_names.index("x_dot")] = 3.0
+    state[plant.state_names.index("x")] = 2.2  # near the rail: some plans leave it
     plans = rng.uniform(-10, 10, (24, 4, 1))
     targets = ctl.reference.targets(ctl.reference.select(state))
-    costs, predicted = ctl.horizon_cost(state, plans, targets)
+    costs, first = ctl.population_cost(state, plans, targets)
+    one_costs, one_first = ctl.population_cost(state, plans[:, :1], targets[:1], rail=False)
+    rail_hits = 0
     for p, plan in enumerate(plans):
         x, total = state[None], 0.0
         for k in range(config.horizon_steps):
             x, std = model.predict_next(x, plan[k // 3][None], return_std=True)
-            np.testing.assert_array_equal(predicted[k, p], x[0])
+            if k == 0:
+                np.testing.assert_allclose(first[p], x[0], rtol=1e-9, atol=1e-9)
+                np.testing.assert_allclose(one_first[p], x[0], rtol=1e-9, atol=1e-9)
+                one = ctl.cost.stage(x, std, targets[0])[0]
+                assert one_costs[p] == pytest.approx(one, rel=1e-9, abs=1e-9)
+            rail_hits += ctl.cost.rail(x)[0] > 0
             total += ctl.cost.stage(x, std, targets[k])[0] + ctl.cost.rail(x)[0]
         assert costs[p] == pytest.approx(total, rel=1e-9, abs=1e-9)
+    assert rail_hits > 0  # the rail penalty was exercised
 
 
 def test_horizon_mode_tracks_the_reference_ahead():

@@ -7,6 +7,7 @@ import pickle
 import numpy as np
 import pytest
 
+from rompla.learning import _local_form
 from rompla.learning.lwpr import _STATE_FIELDS, LWPR, NO_SUPPORT_STD, _SubModel
 
 
@@ -399,3 +400,41 @@ def test_stress_outliers_stays_finite_and_bounded() -> None:
         assert model.n_receptive_fields_[0] < 1500
         y, std = model.predict(X[:1000], return_std=True)
         assert np.all(np.isfinite(y)) and np.all(np.isfinite(std))
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"diag_only": True},
+        {"diag_only": False, "meta": True},
+        {"diag_only": True, "kernel": "bisquare", "w_gen": 0.5},
+    ],
+)
+def test_local_linear_form_predicts_what_predict_does(options) -> None:
+    """Oracle: ``LWPR.predict`` (its PLS projections RF by RF), against the prediction-only
+    form that rolls each trusted RF's projections into one affine map; three inputs, two
+    outputs, RFs still untrusted (few data) and with several projections among them, and
+    queries inside, at the edge of and outside the data."""
+    rng = np.random.default_rng(21)
+    X = rng.uniform(-1.0, 1.0, (1500, 3))
+    Y = np.stack([_cross(X[:, :2]) + 0.3 * X[:, 2], np.sin(2 * X[:, 0]) * X[:, 1]], axis=1)
+    model = LWPR(3, 2, init_D=10.0, init_alpha=50.0, **({"w_gen": 0.2} | options))
+    model.partial_fit(X, Y + 0.02 * rng.standard_normal(Y.shape))
+    model.partial_fit(rng.uniform(1.0, 1.3, (5, 3)), np.zeros((5, 2)))  # untrusted newcomers
+    trusted = [s.rf_int[1, : s.n_rf].astype(bool) for s in model._subs]
+    assert all(t.any() and not t.all() for t in trusted)
+    assert max(int(s.rf_int[0, : s.n_rf].max()) for s in model._subs) >= 2
+    Q = rng.uniform(-1.6, 1.6, (500, 3))
+    y, std = model.predict(Q, return_std=True)
+    out_y, out_conf = np.empty((2, 500)), np.empty((2, 500))
+    _local_form.predict(Q / model._norm_in, model._local_form(), True, out_y, out_conf)
+    np.testing.assert_allclose(out_y.T * model._norm_out, y, rtol=1e-9, atol=1e-9)
+    # The bound is the root of a difference of sums, so rounding of 1e-16 in them is 1e-8 in
+    # the root where the difference is near 0 (one RF active).
+    np.testing.assert_allclose(out_conf.T * model._norm_out, std, rtol=1e-9, atol=1e-6)
+    assert (std >= NO_SUPPORT_STD).any() and (std < NO_SUPPORT_STD).any()
+    # The form follows the model: after more data it is rebuilt.
+    form = model._local_form()
+    assert model._local_form() is form
+    model.partial_fit(X[:10], Y[:10])
+    assert model._local_form() is not form

@@ -47,6 +47,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from rompla.control import _cost_kernels
 from rompla.control.genetic import GeneticConfig, GeneticOptimizer
 from rompla.control.reference import ReferenceTracker
 from rompla.learning.model import ForwardModel, TrueModel, rollout
@@ -212,6 +213,14 @@ class TrackingCost:
         )
         weighted = np.sum(excess * self.weights[self._rail], axis=-1)
         return self.rail_penalty * ((weighted > 0) + weighted)
+
+    def compiled(self, *, rail: bool) -> tuple:
+        """The cost as :mod:`rompla.control._cost_kernels` takes it (with the rail penalty or
+        without)."""
+        return (
+            self.weights, self.d, float(self.K), np.asarray(self.task.periodic, bool), self._rail,
+            self.state_low, self.state_high, float(self.rail_penalty) if rail else 0.0,
+        )  # fmt: skip
 
 
 class GALMPC:
@@ -400,14 +409,12 @@ class GALMPC:
             self._opt_one = self._optimizer(ga, (self.nu,))
         opt = self._opt_one
         opt.reset(candidates=self._last_action[None])
-        starts = np.broadcast_to(state, (ga.population, self.nx))
         best_prediction = None
         for _ in self._generations(ga):
             actions = opt.ask()
-            predicted, std = rollout(self.model, starts, actions[None], return_std=True)
-            predicted, std = predicted[0], std[0]
-            costs = self.cost.stage(predicted, std, target)
-            costs = np.where(np.isfinite(costs), costs, np.inf)
+            costs, predicted = self.population_cost(
+                state, actions[:, None], target[None], rail=False
+            )
             f_before = opt.result.f_best
             opt.tell(actions, costs)
             if opt.result.f_best < f_before:
@@ -426,23 +433,41 @@ class GALMPC:
         lengths[-1] += self._phase
         return np.repeat(np.arange(cfg.horizon_blocks), lengths)
 
-    def horizon_cost(
-        self, state: np.ndarray, plans: np.ndarray, targets: np.ndarray
+    def population_cost(
+        self, state: np.ndarray, plans: np.ndarray, targets: np.ndarray, *, rail: bool = True
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Summed cost of action plans (P, H, nu) from ``state`` against targets (T, nx).
+        """Summed cost (eq. 4, plus the rail penalty if ``rail``) of action plans (P, H, nu)
+        from ``state`` (nx,) against targets (T, nx), period ``t`` applying the block the
+        horizon's time-anchored blocks give it (the one block if H = 1).
 
-        One :func:`~rompla.learning.model.rollout` of the whole population (compiled for an
-        LWPR model); a plan the model cannot predict (NaN) costs inf.
+        For a model with a compiled form (:meth:`LWPRModel.compiled`) the whole population's
+        rollout and cost are one compiled call; any other model is rolled out
+        (:func:`~rompla.learning.model.rollout`) and costed by :attr:`cost`.  A plan the model
+        cannot predict (NaN) costs inf.
 
         Returns:
-            ``(costs (P,), predicted states (T, P, nx))``.
+            ``(costs (P,), each plan's first predicted state (P, nx))``.
         """
+        blocks = self._block_of_step() if plans.shape[1] > 1 else np.zeros(len(targets), int)
+        compiled = getattr(self.model, "compiled", None)
+        view = None if compiled is None else compiled(local=True)
+        if view is not None:
+            costs = np.empty(plans.shape[0])
+            first = np.empty((plans.shape[0], self.nx))
+            _cost_kernels.population_costs(
+                state, np.ascontiguousarray(plans, dtype=float), blocks, targets, view,
+                self.cost.compiled(rail=rail), costs, first,
+            )  # fmt: skip
+            return costs, first
         starts = np.broadcast_to(state, (plans.shape[0], self.nx))
-        actions = np.moveaxis(plans[:, self._block_of_step()], 1, 0)  # (T, P, nu)
-        predicted, std = rollout(self.model, starts, actions, return_std=True)
-        costs = self.cost.stage(predicted, std, targets[:, None]) + self.cost.rail(predicted)
+        predicted, std = rollout(
+            self.model, starts, np.moveaxis(plans[:, blocks], 1, 0), return_std=True
+        )
+        costs = self.cost.stage(predicted, std, targets[:, None])
+        if rail:
+            costs = costs + self.cost.rail(predicted)
         total = costs.sum(axis=0)
-        return np.where(np.isfinite(total), total, np.inf), predicted
+        return np.where(np.isfinite(total), total, np.inf), predicted[0]
 
     def _act_horizon(self, state: np.ndarray, targets: np.ndarray) -> np.ndarray:
         cfg, ga = self.config, self.config.horizon_ga
@@ -460,11 +485,11 @@ class GALMPC:
         best_predicted = None
         for _ in self._generations(ga):
             plans = opt.ask()
-            costs, predicted = self.horizon_cost(state, plans, targets)
+            costs, predicted = self.population_cost(state, plans, targets)
             f_before = opt.result.f_best
             opt.tell(plans, costs)
             if opt.result.f_best < f_before:
-                best_predicted = predicted[0, int(np.argmin(costs))]
+                best_predicted = predicted[int(np.argmin(costs))]
         result = opt.result
         self.last_cost = result.f_best
         self.last_prediction = None if best_predicted is None else best_predicted.copy()

@@ -185,6 +185,20 @@ def _candidates(xn, n_rf, rf_mat, rf_vec, diag, q_max, xc, cand, qs):
     taken ``q <= q_max`` branch, LLVM if-converts it and evaluates exp for every RF.
     """
     nc = 0
+    if diag:
+        # The prediction's hot loop: a tight loop of its own for diagonal metrics, x-c never
+        # stored, and no branch (which RFs pass is data-dependent, so a branch is mispredicted
+        # about once per candidate; the write past the last candidate is overwritten).
+        n = xn.shape[0]
+        for k in range(n_rf):
+            q = 0.0
+            for i in range(n):
+                xci = xn[i] - rf_vec[V_C, k, i]
+                q += xci * rf_mat[MAT_D, k, i, i] * xci
+            cand[nc] = k
+            qs[nc] = q
+            nc += q <= q_max
+        return nc
     for k in range(n_rf):
         q = _dist(xn, k, rf_mat, rf_vec, diag, xc)
         if q <= q_max:

@@ -5,6 +5,15 @@ each a batched LWPR prediction plus a dozen NumPy calls; on the few receptive fi
 early model the calls, not the arithmetic, took most of the planner's and GAL-MPC's time.
 Here the whole rollout is one call, and its arithmetic is ``predict_next``'s, operation for
 operation, so a rollout equals stepping the model bit for bit.
+
+A model reaches the kernels as one tuple, ``LWPRModel.compiled()``::
+
+    (inputs, learned, kinematic, dt, periodic, norm_in, norm_out, cap, prediction)
+
+(see :func:`step`), ``prediction`` being LWPR's state ``(subs, n_rfs, flags, cutoff)`` for
+:func:`step`, bit for bit ``predict_next``, or its local-linear form (:mod:`._local_form`) for
+GAL-MPC's cost (:mod:`rompla.control._cost_kernels`), which integrates with the same
+functions.
 """
 
 from __future__ import annotations
@@ -18,46 +27,82 @@ TWO_PI = 2 * np.pi
 
 
 @njit(cache=True)
-def rollout(
-    states,
-    actions,
-    inputs,
-    learned,
-    kinematic,
-    dt,
-    periodic,
-    norm_in,
-    norm_out,
-    subs,
-    n_rfs,
-    flags,
-    cutoff,
-    want_std,
-    cap,
-    out,
-    out_std,
-):
-    """Roll ``states`` (N, nx) forward through the actions (T, N, nu) of each period.
+def workspace(model):
+    """Scratch arrays of :func:`step`."""
+    n_in = model[5].size
+    width = max(1, model[8][1].max())
+    xn, xc, xu, s = np.empty(n_in), np.empty(n_in), np.empty(n_in), np.empty(n_in)
+    return xn, xc, xu, np.empty(width, dtype=np.int64), np.empty(width), s
 
-    The model: input ``(state[inputs], action) / norm_in``; output ``d`` (LWPR sub-model
-    ``subs[d]`` with ``n_rfs[d]`` RFs) is the rate of state ``learned[d]`` in units of
-    ``norm_out[d]``; each ``kinematic`` pair (position, velocity) integrates the position by the
-    trapezoid rule; ``periodic`` dimensions are wrapped into [-pi, pi); the confidence (state
-    units, if ``want_std``) is capped at ``cap``.  Writes ``out`` (T, N, nx) and ``out_std``.
+
+@njit(cache=True, inline="always")
+def normalised_input(x, u, inputs, norm_in, xn):
+    """The model's input ``(x[inputs], u) / norm_in`` into ``xn``."""
+    for j in range(inputs.size):
+        xn[j] = x[inputs[j]] / norm_in[j]
+    for j in range(u.size):
+        xn[inputs.size + j] = u[j] / norm_in[inputs.size + j]
+
+
+@njit(cache=True, inline="always")
+def set_rate(x, d, y, conf, learned, dt, norm_out, nxt, std):
+    """Output ``d``'s normalised rate ``y`` (confidence ``conf``) integrated into ``nxt``."""
+    nxt[learned[d]] = x[learned[d]] + dt * (y * norm_out[d])
+    std[learned[d]] = dt * (conf * norm_out[d])
+
+
+@njit(cache=True, inline="always")
+def integrate(x, kinematic, dt, periodic, cap, want_std, nxt, std):
+    """The kinematic positions, the angle wrapping and the confidence cap of ``nxt``."""
+    for p in range(kinematic.shape[0]):
+        pos, vel = kinematic[p, 0], kinematic[p, 1]
+        nxt[pos] = x[pos] + 0.5 * dt * (x[vel] + nxt[vel])
+        std[pos] = 0.5 * dt * std[vel]
+    for j in range(x.size):
+        if periodic[j]:
+            nxt[j] = (nxt[j] + np.pi) % TWO_PI - np.pi
+        if want_std:
+            std[j] = min(std[j], cap[j])
+
+
+@njit(cache=True, inline="always")
+def step(x, u, model, want_std, ws, nxt, std):
+    """One control period of the model from state ``x`` (nx,) under action ``u`` (nu,).
+
+    The model: input ``(x[inputs], u) / norm_in``; output ``d`` (LWPR sub-model ``subs[d]``
+    with ``n_rfs[d]`` RFs) is the rate of state ``learned[d]`` in units of ``norm_out[d]``;
+    each ``kinematic`` pair (position, velocity) integrates the position by the trapezoid
+    rule; ``periodic`` dimensions are wrapped into [-pi, pi); the confidence (state units, if
+    ``want_std``) is capped at ``cap``.  Writes ``nxt`` and ``std`` (nx,); ``x`` is not
+    changed (it may not alias ``nxt``).
     """
-    T, N, nu = actions.shape
-    nx = states.shape[1]
-    n_in = inputs.size + nu
+    inputs, learned, kinematic, dt, periodic, norm_in, norm_out, cap, prediction = model
+    subs, n_rfs, flags, cutoff = prediction
+    xn, xc, xu, cand, qs, s = ws
     diag = flags[F_DIAG] != 0
     kern = flags[F_KERNEL]
     q_max = _q_limit(cutoff, kern)
-    width = max(1, n_rfs.max())
-    xn = np.empty(n_in)
-    xc = np.empty(n_in)
-    xu = np.empty(n_in)
-    s = np.empty(n_in)
-    cand = np.empty(width, dtype=np.int64)
-    qs = np.empty(width)
+    normalised_input(x, u, inputs, norm_in, xn)
+    for j in range(x.size):
+        nxt[j] = x[j]
+    for d in range(learned.size):
+        y, conf, _ = _predict_row(
+            xn, n_rfs[d], subs[d], diag, kern, cutoff, q_max, want_std, xc, xu, s, cand, qs
+        )
+        set_rate(x, d, y, conf, learned, dt, norm_out, nxt, std)
+    integrate(x, kinematic, dt, periodic, cap, want_std, nxt, std)
+
+
+@njit(cache=True)
+def rollout(states, actions, model, want_std, out, out_std):
+    """Roll ``states`` (N, nx) forward through the actions (T, N, nu) of each period.
+
+    Writes ``out`` (T, N, nx), entry ``t`` the state after ``t + 1`` periods, and its
+    confidence to ``out_std`` (same shape) if ``want_std``.
+    """
+    T, N, _ = actions.shape
+    nx = states.shape[1]
+    ws = workspace(model)
     x = np.empty(nx)
     nxt = np.empty(nx)
     std = np.empty(nx)
@@ -65,28 +110,10 @@ def rollout(
         for j in range(nx):
             x[j] = states[i, j]
         for t in range(T):
-            for j in range(inputs.size):
-                xn[j] = x[inputs[j]] / norm_in[j]
-            for j in range(nu):
-                xn[inputs.size + j] = actions[t, i, j] / norm_in[inputs.size + j]
+            step(x, actions[t, i], model, want_std, ws, nxt, std)
             for j in range(nx):
-                nxt[j] = x[j]
-            for d in range(learned.size):
-                y, conf, _ = _predict_row(
-                    xn, n_rfs[d], subs[d], diag, kern, cutoff, q_max, want_std, xc, xu, s,
-                    cand, qs,
-                )  # fmt: skip
-                nxt[learned[d]] = x[learned[d]] + dt * (y * norm_out[d])
-                std[learned[d]] = dt * (conf * norm_out[d])
-            for p in range(kinematic.shape[0]):
-                pos, vel = kinematic[p, 0], kinematic[p, 1]
-                nxt[pos] = x[pos] + 0.5 * dt * (x[vel] + nxt[vel])
-                std[pos] = 0.5 * dt * std[vel]
-            for j in range(nx):
-                if periodic[j]:
-                    nxt[j] = (nxt[j] + np.pi) % TWO_PI - np.pi
                 x[j] = nxt[j]
                 out[t, i, j] = nxt[j]
                 if want_std:
-                    out_std[t, i, j] = min(std[j], cap[j])
+                    out_std[t, i, j] = std[j]
     return out, out_std

@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 from numba.typed import List
 
+from rompla.learning import _local_form
 from rompla.learning import _lwpr_kernels as _k
 
 __all__ = ["LWPR", "NO_SUPPORT_STD"]
@@ -583,6 +584,22 @@ class LWPR:
             subs.append(sub.arrays())
         n_rfs = np.array([sub.n_rf for sub in self._subs], dtype=np.int64)
         return subs, n_rfs, self._flags, self._norm_in, self._norm_out
+
+    def _local_form(self) -> tuple:
+        """LWPR's prediction in its local-linear form (:mod:`rompla.learning._local_form`), at
+        :data:`PREDICT_CUTOFF`; built once per state of the model (after a ``partial_fit``
+        it is rebuilt)."""
+        key = self.n_samples_seen_
+        if getattr(self, "_form_key", None) != key:
+            self._form = _local_form.build(
+                self._subs,
+                self.n_in,
+                diag=bool(self._flags[_k.F_DIAG]),
+                kernel=int(self._flags[_k.F_KERNEL]),
+                cutoff=PREDICT_CUTOFF,
+            )
+            self._form_key = key
+        return self._form
 
     # ------------------------------------------------------------------ introspection
     def receptive_fields(self, output: int = 0) -> dict[str, np.ndarray]:

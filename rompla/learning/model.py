@@ -463,14 +463,32 @@ class LWPRModel:
         if self.lwpr_ is None:  # knows nothing: predicts no change, with no confidence
             out = np.broadcast_to(wrap_angles(states, self.periodic), shape).copy()
             return (out, np.broadcast_to(cap, shape).copy()) if return_std else out
-        subs, n_rfs, flags, norm_in, norm_out = self.lwpr_._prediction_view()
         out, std = np.empty(shape), np.empty(shape if return_std else (0, 0, 0))
-        _mk.rollout(
-            states, np.ascontiguousarray(actions), self._inputs_idx, self._learned, self._kin,
-            self.dt, self.periodic, norm_in, norm_out, subs, n_rfs, flags, PREDICT_CUTOFF,
-            return_std, cap, out, std,
-        )  # fmt: skip
+        _mk.rollout(states, np.ascontiguousarray(actions), self.compiled(), return_std, out, std)
         return (out, std) if return_std else out
+
+    def compiled(self, *, local: bool = False) -> tuple | None:
+        """The model as compiled kernels take it (see :mod:`rompla.learning._model_kernels`);
+        None before any data.
+
+        Args:
+            local: with LWPR's prediction in its local-linear form (equal to rounding, several
+                times faster; what GAL-MPC's cost uses) instead of bit for bit
+                :meth:`predict_next`'s.
+
+        The arrays are LWPR's live state or built from it: valid until the next :meth:`update`.
+        """
+        if self.lwpr_ is None:
+            return None
+        if local:
+            prediction = self.lwpr_._local_form()
+        else:
+            subs, n_rfs, flags, _, _ = self.lwpr_._prediction_view()
+            prediction = (subs, n_rfs, flags, PREDICT_CUTOFF)
+        return (
+            self._inputs_idx, self._learned, self._kin, self.dt, self.periodic,
+            self.lwpr_._norm_in, self.lwpr_._norm_out, 2 * self.state_scale, prediction,
+        )  # fmt: skip
 
     def predict_held(self, states: np.ndarray, actions: np.ndarray, steps: int) -> np.ndarray:
         """States after each of ``steps`` periods with the actions (N, nu) held, shape

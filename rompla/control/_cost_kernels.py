@@ -1,0 +1,108 @@
+"""GAL-MPC's population cost in one compiled call: the rollout of every candidate plan through
+an LWPR model and eq. 4's cost along it, with no Python per candidate or per period.
+
+The arithmetic is :class:`rompla.control.galmpc.TrackingCost`'s on the states the model
+predicts in its local-linear form (:mod:`rompla.learning._local_form`, equal to
+``predict_next`` up to rounding); a test holds the costs to 1e-9.  The cost
+reaches the kernel as one tuple, ``TrackingCost.compiled()``::
+
+    (weights, d, K, periodic, rail, low, high, rail_penalty)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from rompla.learning import _local_form
+from rompla.learning._model_kernels import TWO_PI, integrate, normalised_input, set_rate
+
+
+@njit(cache=True, inline="always")
+def _wrapped(a, periodic):
+    if periodic:
+        return (a + np.pi) % TWO_PI - np.pi
+    return a
+
+
+@njit(cache=True, inline="always")
+def _stage(x, std, ref, weights, d, K, periodic, rail, low, high, rail_penalty):
+    """Eq. 4 of predicted state ``x`` with confidence ``std`` against ``ref``, plus the rail
+    penalty of ``x``."""
+    err = 0.0
+    for j in range(x.size):
+        e = _wrapped(x[j] - ref[j], periodic[j]) * weights[j]
+        err += e * e
+    total = np.sqrt(err)
+    if K > 0:
+        sig = 0.0
+        q = 0.0
+        for j in range(x.size):
+            sw = std[j] * weights[j]
+            sig += sw * sw
+            e = _wrapped(x[j] + 2.0 * std[j] - ref[j], periodic[j])
+            q += e * e / d[j]
+        total -= K * np.sqrt(sig) * np.exp(-0.5 * q)
+    if rail_penalty > 0:
+        weighted = 0.0
+        for j in range(x.size):
+            if rail[j]:
+                excess = max(low[j] - x[j], 0.0) + max(x[j] - high[j], 0.0)
+                weighted += excess * weights[j]
+        if weighted > 0:
+            total += rail_penalty * (1.0 + weighted)
+    return total
+
+
+@njit(cache=True)
+def population_costs(state, plans, block_of_step, targets, model, cost, costs, first):
+    """Summed cost of each plan (P, H, nu) from ``state`` (nx,) through ``model``
+    (``LWPRModel.compiled(local=True)``).
+
+    Period ``t`` applies block ``block_of_step[t]`` of a plan and is compared with
+    ``targets[t]`` (T, nx).  Writes ``costs`` (P,), inf for a plan the model cannot predict
+    (NaN), and each plan's first predicted state to ``first`` (P, nx).
+    """
+    # The confidence as a constant of each branch: the compiled loop without it is half as long.
+    if cost[2] > 0:
+        _population_costs(state, plans, block_of_step, targets, model, cost, costs, first, True)
+    else:
+        _population_costs(state, plans, block_of_step, targets, model, cost, costs, first, False)
+
+
+@njit(cache=True, inline="always")
+def _population_costs(state, plans, block_of_step, targets, model, cost, costs, first, want_std):
+    # Every array out of its tuple once, here: see _local_form.activations.
+    inputs, learned, kinematic, dt, periodic, norm_in, norm_out, cap, form = model
+    offsets, centres_t, metric_t, metric, c0, b, mean, Q, F, diag, kern, cutoff = form
+    weights, d, K, task_periodic, rail, low, high, rail_penalty = cost
+    w_all, w_act, active, xm = _local_form.workspace(form)
+    nx = state.size
+    xn = np.empty(norm_in.size)
+    x = np.empty(nx)
+    nxt = np.empty(nx)
+    std = np.zeros(nx)
+    for p in range(plans.shape[0]):
+        for j in range(nx):
+            nxt[j] = state[j]
+        total = 0.0
+        for t in range(block_of_step.size):
+            for j in range(nx):
+                x[j] = nxt[j]
+            normalised_input(x, plans[p, block_of_step[t]], inputs, norm_in, xn)
+            _local_form.activations(xn, centres_t, metric_t, metric, diag, kern, cutoff, w_all)
+            for o in range(learned.size):
+                y, conf = _local_form.predict_output(
+                    xn, offsets[o], offsets[o + 1], c0, b, mean, Q, F, cutoff, want_std, w_all,
+                    w_act, active, xm,
+                )  # fmt: skip
+                set_rate(x, o, y, conf, learned, dt, norm_out, nxt, std)
+            integrate(x, kinematic, dt, periodic, cap, want_std, nxt, std)
+            if t == 0:
+                for j in range(nx):
+                    first[p, j] = nxt[j]
+            total += _stage(
+                nxt, std, targets[t], weights, d, K, task_periodic, rail, low, high, rail_penalty
+            )
+        # NaN propagates through the model and the cost, so one test at the end suffices.
+        costs[p] = total if np.isfinite(total) else np.inf
