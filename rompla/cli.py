@@ -326,6 +326,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 rows_path=args.rows,
                 on_row=lambda row: print(bench.format_row(row), file=sys.stderr, flush=True),
             )
+    elif args.what == "controller":
+        from rompla.bench import controller as bench
+
+        result = bench.run(
+            tasks=(args.task,) if args.task else bench.TASKS,
+            runs=tuple(args.runs or ()),
+            episodes=args.episodes,
+            out_dir=args.out,
+            with_cold_start=not args.no_cold_start,
+        )
     elif args.what == "closed-loop":
         from rompla.bench import closed_loop as bench
 
@@ -447,12 +457,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=_cmd_sweep)
 
     p = sub.add_parser(
-        "bench", help="benchmarks: plant, lwpr, kipla, planner, closed-loop, generality"
+        "bench",
+        help="benchmarks: plant, lwpr, kipla, planner, closed-loop, generality, controller",
     )
     p.add_argument(
-        "what", choices=["plant", "lwpr", "kipla", "planner", "closed-loop", "generality"]
+        "what",
+        choices=["plant", "lwpr", "kipla", "planner", "closed-loop", "generality", "controller"],
     )
-    p.add_argument("--task", help="task to measure (plant, kipla; default cartpole-swingup)")
+    p.add_argument(
+        "--task",
+        help="task to measure (plant, kipla, controller; default cartpole-swingup; controller: "
+        "it and dmc:cartpole-swingup)",
+    )
+    p.add_argument(
+        "--run",
+        action="append",
+        dest="runs",
+        metavar="DIR",
+        help="controller: a `rompla learn` folder to measure instead of learning (repeatable)",
+    )
+    p.add_argument(
+        "--out", metavar="DIR", help="controller: keep the runs it learns in this folder"
+    )
+    p.add_argument(
+        "--no-cold-start", action="store_true", help="controller: skip the compile-time check"
+    )
     p.add_argument("--seeds", type=int, help="seeds (lwpr: 5, kipla: 10)")
     p.add_argument("--max-iterations", type=int, help="kipla: override the iteration budget")
     p.add_argument(
@@ -463,7 +492,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--episodes",
         type=int,
-        help="evaluation episodes (closed-loop: per noise level and mode, 100; generality: 50)",
+        help="evaluation episodes (closed-loop: per noise level and mode, 100; generality: 50; "
+        "controller: 20, suite episodes 10)",
     )
     p.add_argument("--bench-seed", type=int, default=2026, help="generality: the draws' seed")
     p.add_argument("--per-kind", type=int, default=10, help="generality: systems of each kind")

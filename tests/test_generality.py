@@ -108,3 +108,16 @@ def test_a_failure_says_why():
     assert not result.summary["phase1_success"]
     assert why(result, None).startswith("phase 1: ")
     assert "of 1 plans reached the goal in the model" in why(result, None)
+
+
+def test_a_phase2_failure_says_why():
+    """Phase 1 learned, phase 2 cut short before it could be stable (one episode, two needed)."""
+    plant, task, _ = system("pendulum", draw("pendulum", np.random.default_rng(2)))
+    settings = derive_settings(plant, task)
+    phase2 = replace(settings.phase2, max_episodes=1, stable_episodes=2)
+    result = learn(plant, task, settings=replace(settings, phase2=phase2), seed=0)
+    assert result.summary["phase1_success"] and not result.summary["phase2_success"]
+    assert why(result, None) == (
+        f"phase 2: {int(result.closed_loop.history[0].success)} of 1 episodes succeeded, "
+        "never 2 stable in a row"
+    )

@@ -141,9 +141,9 @@ def why(result: LearnResult, eval_success: float | None) -> str:
             f"(a match is <= {result.kipla.config.match_tolerance})"
         )
     if not summary["phase2_success"]:
-        episodes = result.learner.history
+        episodes = result.closed_loop.history
         won = sum(e.success for e in episodes)
-        stable = result.learner.config.stable_episodes
+        stable = result.closed_loop.config.stable_episodes
         return (
             f"phase 2: {won} of {len(episodes)} episodes succeeded, never {stable} stable in a row"
         )

@@ -1,0 +1,210 @@
+"""``rompla bench controller``: GAL-MPC's time per control step against its control period.
+
+Per task, one learned controller (a ``rompla learn`` run folder, or learned here from scratch
+with seed 0) runs the same seeded episodes with two implementations of its population cost:
+
+- ``compiled``, today's: every candidate's rollout through LWPR's local-linear form and eq. 4
+  along it in one compiled call per generation (:mod:`rompla.control._cost_kernels`);
+- ``stepped``, the one before it: the population stepped through ``predict_next`` one control
+  period at a time and costed in NumPy (what any model without a compiled form still gets).
+
+For each: the wall-clock time of every ``act`` (median, p99), the real-time factor (control
+period / median step) and what the controller achieves at that speed: its success at a force
+noise of a tenth of the action half-range (1 N on the paper's cart-pole), or on a dm_control
+task the suite's own return.  Also the cold start: the time to compile the kernels a learning
+run needs, in a fresh process with an empty numba cache, against the same with the cache warm.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rompla.control.controller import Controller, load_controller
+from rompla.phases.episodes import evaluate
+from rompla.phases.pipeline import learn
+from rompla.phases.settings import NOISE_FRACTION_OF_ACTION
+from rompla.plants.base import ProcessNoise
+from rompla.tasks.registry import make
+
+__all__ = ["compile_kernels", "format_table", "run"]
+
+IMPLEMENTATIONS = ("compiled", "stepped")
+TASKS = ("cartpole-swingup", "dmc:cartpole-swingup")
+
+
+class _Stepped:
+    """A model seen only through ``predict_next``: GAL-MPC then steps it period by period."""
+
+    def __init__(self, model) -> None:
+        self._model = model
+        self.state_dim, self.action_dim, self.dt = model.state_dim, model.action_dim, model.dt
+
+    def predict_next(self, states, actions, *, return_std=False):
+        return self._model.predict_next(states, actions, return_std=return_std)
+
+
+class _Timed:
+    """A controller whose every ``act`` is timed (wall clock, s)."""
+
+    def __init__(self, controller: Controller) -> None:
+        self.controller = controller
+        self.reference = controller.reference
+        self.step_s: list[float] = []
+
+    def reset(self) -> None:
+        self.controller.reset()
+
+    def act(self, state: np.ndarray) -> np.ndarray:
+        start = time.perf_counter()
+        action = self.controller.act(state)
+        self.step_s.append(time.perf_counter() - start)
+        return action
+
+
+def _controller(run_dir: Path, implementation: str) -> Controller:
+    controller = load_controller(run_dir)
+    if implementation == "stepped":
+        controller.model = _Stepped(controller.model)
+    return controller
+
+
+def _score(timed: _Timed, task_name: str, episodes: int, seed: int) -> dict:
+    """Success under noise, or the suite's return for a dm_control task."""
+    plant, task = make(task_name)
+    if task_name.startswith("dmc:"):
+        from rompla.plants.dmc import suite_score
+
+        score = suite_score(timed, plant, episodes=episodes, seed=seed)
+        return {"suite_return": score["mean_return"]}
+    half_range = float(np.max(plant.action_high - plant.action_low) / 2)
+    noise = NOISE_FRACTION_OF_ACTION * half_range
+
+    def make_plant(plant_seed: int):
+        return make(task_name, noise=ProcessNoise(force_std=noise), rng=plant_seed)[0]
+
+    result = evaluate(timed, make_plant, task, episodes=episodes, rng=seed)
+    return {"success": result["success_rate"], "noise": noise}
+
+
+def measure(run_dir: str | os.PathLike, *, episodes: int, seed: int = 0) -> dict:
+    """Both implementations of the controller in ``run_dir`` over the same episodes."""
+    run_dir = Path(run_dir)
+    task_name = load_controller(run_dir).task.name
+    dt = make(task_name)[0].dt
+    row: dict = {"task": task_name, "run": str(run_dir), "dt_ms": 1e3 * dt}
+    for implementation in IMPLEMENTATIONS:
+        timed = _Timed(_controller(run_dir, implementation))
+        score = _score(timed, task_name, episodes, seed)
+        steps = np.asarray(timed.step_s)
+        median = float(np.median(steps))
+        row[implementation] = {
+            "median_us": 1e6 * median,
+            "p99_us": 1e6 * float(np.percentile(steps, 99)),
+            "real_time_factor": dt / median,
+            "steps": int(steps.size),
+            **score,
+        }
+    return row
+
+
+def compile_kernels() -> None:
+    """Run every compiled kernel of a learning run once, on the paper's cart-pole: LWPR's
+    updates and predictions, Blind-RRT's planning with a learned model, the plant, and
+    GAL-MPC's population cost."""
+    from dataclasses import replace
+
+    from rompla.control.galmpc import GALMPC
+    from rompla.phases.episodes import run_episode
+    from rompla.phases.kipla import KiPLA
+    from rompla.phases.pipeline import new_model
+    from rompla.phases.settings import derive_settings
+
+    plant, task = make("cartpole-swingup")
+    settings = derive_settings(plant, task)
+    planner = replace(settings.kipla.planner, max_nodes=300)
+    config = replace(settings.kipla, max_iterations=2, planner=planner)
+    model = new_model(plant, task, settings=settings)
+    KiPLA(plant, task, model, config=config, rng=0).run()
+    reference = np.linspace(task.start, task.goal, 20)
+    controller = GALMPC.for_plant(
+        model, plant, task, reference_states=reference, config=settings.phase2.mpc, rng=0
+    )
+    run_episode(controller, plant, task, seconds=0.2)
+
+
+def cold_start() -> dict:
+    """Seconds of :func:`compile_kernels` in a fresh process, with an empty numba cache and
+    then with the cache it left (the difference is the compile time a first run pays)."""
+    code = "from rompla.bench.controller import compile_kernels; compile_kernels()"
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for name in ("cold_s", "warm_s"):
+            start = time.perf_counter()
+            subprocess.run([sys.executable, "-c", code], env=env, check=True)
+            out[name] = time.perf_counter() - start
+    out["compile_s"] = out["cold_s"] - out["warm_s"]
+    return out
+
+
+def run(
+    *,
+    tasks: tuple[str, ...] = TASKS,
+    runs: tuple[str, ...] = (),
+    episodes: int | None = None,
+    out_dir: str | os.PathLike | None = None,
+    with_cold_start: bool = True,
+) -> dict:
+    """The table: each run folder in ``runs``, else each task learned from scratch (seed 0,
+    into ``out_dir`` or a temporary folder), measured over ``episodes`` episodes (default 20;
+    10 suite episodes of a dm_control task)."""
+    rows = []
+    with tempfile.TemporaryDirectory() as scratch:
+        base = Path(out_dir or scratch)
+        folders = [Path(r) for r in runs]
+        for name in tasks if not runs else ():
+            folder = base / name.replace(":", "_")
+            plant, task = make(name)
+            learn(plant, task, seed=0, out_dir=folder)
+            folders.append(folder)
+        for folder in folders:
+            dmc = load_controller(folder).task.name.startswith("dmc:")
+            n = episodes if episodes is not None else (10 if dmc else 20)
+            rows.append(measure(folder, episodes=n))
+    result: dict = {"rows": rows}
+    if with_cold_start:
+        result["cold_start"] = cold_start()
+    return result
+
+
+def format_table(result: dict) -> str:
+    """One line per task and implementation."""
+    lines = [
+        f"{'task':<22} {'implementation':<15} {'median us':>10} {'p99 us':>9} {'RT factor':>10} "
+        f"{'score':>14}"
+    ]
+    for row in result["rows"]:
+        for implementation in IMPLEMENTATIONS:
+            r = row[implementation]
+            if "suite_return" in r:
+                score = f"return {r['suite_return']:.0f}"
+            else:
+                score = f"{100 * r['success']:.0f} % at {r['noise']:g}"
+            lines.append(
+                f"{row['task']:<22} {implementation:<15} {r['median_us']:>10.0f} "
+                f"{r['p99_us']:>9.0f} {r['real_time_factor']:>10.1f} {score:>14}"
+            )
+    cold = result.get("cold_start")
+    if cold:
+        lines.append(
+            f"cold start: {cold['cold_s']:.1f} s with an empty numba cache, {cold['warm_s']:.1f} s "
+            f"warm: {cold['compile_s']:.1f} s of compilation"
+        )
+    return "\n".join(lines)
