@@ -18,6 +18,7 @@ run needs, in a fresh process with an empty numba cache, against the same with t
 from __future__ import annotations
 
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -141,17 +142,27 @@ def compile_kernels() -> None:
 
 def cold_start() -> dict:
     """Seconds of :func:`compile_kernels` in a fresh process, with an empty numba cache and
-    then with the cache it left (the difference is the compile time a first run pays)."""
+    then with the cache it left (the difference is the compile time a first run pays): wall
+    clock, and CPU time (compiling is single-threaded, so on a busy machine CPU time is what
+    it would take on an idle one)."""
     code = "from rompla.bench.controller import compile_kernels; compile_kernels()"
     out = {}
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        for name in ("cold_s", "warm_s"):
+        for name in ("cold", "warm"):
+            cpu = _children_cpu_s()
             start = time.perf_counter()
             subprocess.run([sys.executable, "-c", code], env=env, check=True)
-            out[name] = time.perf_counter() - start
+            out[f"{name}_s"] = time.perf_counter() - start
+            out[f"{name}_cpu_s"] = _children_cpu_s() - cpu
     out["compile_s"] = out["cold_s"] - out["warm_s"]
+    out["compile_cpu_s"] = out["cold_cpu_s"] - out["warm_cpu_s"]
     return out
+
+
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def run(
@@ -205,6 +216,6 @@ def format_table(result: dict) -> str:
     if cold:
         lines.append(
             f"cold start: {cold['cold_s']:.1f} s with an empty numba cache, {cold['warm_s']:.1f} s "
-            f"warm: {cold['compile_s']:.1f} s of compilation"
+            f"warm: {cold['compile_s']:.1f} s of compilation ({cold['compile_cpu_s']:.1f} s of CPU)"
         )
     return "\n".join(lines)

@@ -31,6 +31,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+# Only the prediction's few small helpers are inlined (``inline="always"``): inlining the
+# update's two dozen cut the first-run compile by 11 of 73 s (CPU) for a tenth of its speed, and a
+# learning run spends far more time planning than updating.
+
 # Field indices (module-level ints are compile-time constants inside numba).
 MAT_M = 0
 MAT_D = 1
@@ -256,17 +260,29 @@ def _init_rf(k, tmpl, xn, yn, rf, hp, init):
 
 @njit(cache=True)
 def _copy_rf(dst, src, rf):
-    """Overwrite RF slot ``dst`` with RF ``src``."""
+    """Overwrite RF slot ``dst`` with RF ``src``.
+
+    Element loops, not slice assignments: those compile numba's shape-mismatch error and its
+    string formatting, a sixth of the package's first-run compile time."""
     rf_mat, rf_pmat, rf_pvec, rf_vec, rf_scal, rf_int = rf
-    rf_mat[:, dst] = rf_mat[:, src]
-    rf_pmat[:, dst] = rf_pmat[:, src]
-    rf_pvec[:, dst] = rf_pvec[:, src]
-    rf_vec[:, dst] = rf_vec[:, src]
-    rf_scal[:, dst] = rf_scal[:, src]
-    rf_int[:, dst] = rf_int[:, src]
+    n = rf_vec.shape[2]
+    for i in range(n):
+        for j in range(n):
+            for f in range(rf_mat.shape[0]):
+                rf_mat[f, dst, i, j] = rf_mat[f, src, i, j]
+            for f in range(rf_pmat.shape[0]):
+                rf_pmat[f, dst, i, j] = rf_pmat[f, src, i, j]
+        for f in range(rf_pvec.shape[0]):
+            rf_pvec[f, dst, i] = rf_pvec[f, src, i]
+        for f in range(rf_vec.shape[0]):
+            rf_vec[f, dst, i] = rf_vec[f, src, i]
+    for f in range(rf_scal.shape[0]):
+        rf_scal[f, dst] = rf_scal[f, src]
+    for f in range(rf_int.shape[0]):
+        rf_int[f, dst] = rf_int[f, src]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _update_means(k, xn, yn, w, rf, xmz):
     """Weighted, forgetting running means (reference ``lwpr_aux_update_means``).
 
@@ -293,7 +309,7 @@ def _regression_workspace(n):
     return np.empty((n, n)), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _update_regression(k, x, y, w, rf, ws):
     """Incremental PLS step (reference ``lwpr_aux_update_regression``).
 
@@ -416,7 +432,7 @@ def _metric_workspace(n):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _trusted_projections(k, nr, rf_pvec, dok):
     """Mark in ``dok`` (nr,) the projections whose statistics enter the cost; returns dok[0].
 
@@ -429,7 +445,7 @@ def _trusted_projections(k, nr, rf_pvec, dok):
     return dok[0]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _loo_error_sum(k, nr, rf_pvec):
     """E: the weighted squared LOO errors of the projections that predict (cf. predict)."""
     n = rf_pvec.shape[2]
@@ -440,7 +456,7 @@ def _loo_error_sum(k, nr, rf_pvec):
     return rf_pvec[PV_SUMECV2, k, nr - 2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _transient_multiplier(sum_e2, E):
     """Step scale (sum_e2 / E)⁴, at most 1 (reference ``transMul``).
 
@@ -455,7 +471,7 @@ def _transient_multiplier(sum_e2, E):
     return tm
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _leverage(k, nr, w, rf_pvec, dok):
     """h = w Σ s²/SSs2 over the trusted projections: this sample's weight in its own fit."""
     h = 0.0
@@ -467,7 +483,7 @@ def _leverage(k, nr, w, rf_pvec, dok):
     return h
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _dj1dw(k, nr, loo, rf_pvec, dok, ps, pse):
     """dJ1/dw; leaves ps = s/SSs2 and pse = e ps (nr,) (0 where untrusted) for d²J1/dw²."""
     _, e, e_cv, _, W, E = loo
@@ -485,7 +501,7 @@ def _dj1dw(k, nr, loo, rf_pvec, dok, ps, pse):
     return dj1dw
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _ddj1dwdw(k, nr, loo, rf_pvec, ps, pse):
     """d²J1/dw², from the ps and pse left by ``_dj1dw``."""
     w, e, e_cv, h, W, E = loo
@@ -501,7 +517,7 @@ def _ddj1dwdw(k, nr, loo, rf_pvec, ps, pse):
     return ddj1dwdw
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _dist_derivatives_diag(k, rf_mat, dx, act, pen2, meta, deriv):
     """``_dist_derivatives`` for a diagonal M."""
     _, dwdq, ddwdqdq = act
@@ -515,7 +531,7 @@ def _dist_derivatives_diag(k, rf_mat, dx, act, pen2, meta, deriv):
             deriv[DER_DDJDMDM, a, a] = pen2 * (2.0 * rf_mat[MAT_D, k, a, a] + aux * aux)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _dist_derivatives_full(k, rf_mat, dx, act, pen2, meta, deriv):
     """``_dist_derivatives`` for an upper-triangular M."""
     _, dwdq, ddwdqdq = act
@@ -539,7 +555,7 @@ def _dist_derivatives_full(k, rf_mat, dx, act, pen2, meta, deriv):
                 deriv[DER_DDJDMDM, a, m] = 2.0 * pen2 * (rf_mat[MAT_D, k, m, m] + sa1)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _dist_derivatives(k, rf_mat, dx, act, pen2, diag, meta, deriv):
     """dw/dM and dJ2/dM of RF ``k``, with ``meta`` also the diagonal second derivatives.
 
@@ -551,7 +567,7 @@ def _dist_derivatives(k, rf_mat, dx, act, pen2, diag, meta, deriv):
         _dist_derivatives_full(k, rf_mat, dx, act, pen2, meta, deriv)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _max_abs_factor(k, rf_mat, diag):
     """Largest |M_ij| of RF ``k`` over the adapted elements (upper triangle, or diagonal)."""
     n = rf_mat.shape[2]
@@ -565,7 +581,7 @@ def _max_abs_factor(k, rf_mat, diag):
     return maxm
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _cost_gradient(wW, dj1dw, deriv, diag):
     """dJ/dM = (w/W) dJ2/dM + dw/dM dJ1/dw, in place of dJ2/dM."""
     n = deriv.shape[1]
@@ -575,7 +591,7 @@ def _cost_gradient(wW, dj1dw, deriv, diag):
             deriv[DER_DJDM, m, a] = wW * deriv[DER_DJDM, m, a] + deriv[DER_DWDM, m, a] * dj1dw
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _cost_curvature(wW, dj1dw, ddj1dwdw, deriv, diag):
     """Diagonal of d²J/dM² (elementwise), in place of d²J2/dM²."""
     n = deriv.shape[1]
@@ -588,7 +604,7 @@ def _cost_curvature(wW, dj1dw, ddj1dwdw, deriv, diag):
             deriv[DER_DDJDMDM, m, a] = dd
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _meta_update(k, rf_mat, deriv, tm, meta_rate, diag):
     """Incremental delta-bar-delta (Sutton 1992) of the log learning rates b = log alpha.
 
@@ -620,7 +636,7 @@ def _meta_update(k, rf_mat, deriv, tm, meta_rate, diag):
             rf_mat[MAT_HMETA, k, m, a] = rf_mat[MAT_HMETA, k, m, a] * aux - al * tm * djdm
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _step_factor(k, rf_mat, deriv, tm, maxm, diag):
     """M -= alpha tm dJ/dM elementwise; ``maxm`` is the largest |M_ij| before the step."""
     n = rf_mat.shape[2]
@@ -636,7 +652,7 @@ def _step_factor(k, rf_mat, deriv, tm, maxm, diag):
                 rf_mat[MAT_M, k, m, a] -= dm
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _metric_from_factor(k, rf_mat, diag):
     """D = MᵀM for RF ``k`` (symmetric, both triangles written)."""
     n = rf_mat.shape[2]
@@ -653,7 +669,7 @@ def _metric_from_factor(k, rf_mat, diag):
                 rf_mat[MAT_D, k, j, i] = acc
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _update_traces(k, nr, loo, tm, rf_pvec, dok):
     """Forgetting sums H and r over past samples, which dJ1/dw of later samples needs."""
     w, _, e_cv, h, _, _ = loo
@@ -668,7 +684,7 @@ def _update_traces(k, nr, loo, tm, rf_pvec, dok):
             )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _update_distance_metric(k, xn, act, err, rf, hp, diag, meta, ws):
     """Gradient step on the penalised leave-one-out cost w.r.t. M of RF ``k``.
 
@@ -704,7 +720,7 @@ def _update_distance_metric(k, xn, act, err, rf, hp, diag, meta, ws):
     _update_traces(k, nr, loo, tm, rf_pvec, dok)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _check_add_projection(k, rf, hp):
     """Add a PLS direction if it pays off (reference ``lwpr_aux_check_add_projection``)."""
     _, rf_pmat, rf_pvec, _, rf_scal, rf_int = rf
@@ -730,7 +746,7 @@ def _check_add_projection(k, rf, hp):
         rf_scal[S_SSP, k] = 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _advance_forgetting(k, rf, tau, final_lam):
     """Count the sample in n_data and move each lambda along its schedule to final_lam."""
     _, _, rf_pvec, _, _, rf_int = rf
@@ -740,7 +756,7 @@ def _advance_forgetting(k, rf, tau, final_lam):
         rf_pvec[PV_LAMBDA, k, r] = tau * lam + final_lam * (1.0 - tau)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _wider_rf(i, j, rf_mat):
     """Of RFs ``i`` and ``j`` the one with the smaller trace of D: the reference prunes it."""
     tr_i = 0.0

@@ -209,6 +209,21 @@ def _widen(low, high, node, p, fresh):
 
 
 @njit(cache=True)
+def _sorted(x):
+    """A sorted copy of a leaf's few values: an insertion sort compiles in a fraction of the
+    time of ``np.sort`` (a first run compiles it)."""
+    out = x.copy()
+    for i in range(1, out.size):
+        v = out[i]
+        j = i - 1
+        while j >= 0 and out[j] > v:
+            out[j + 1] = out[j]
+            j -= 1
+        out[j + 1] = v
+    return out
+
+
+@njit(cache=True)
 def _split_leaf(node, axis, split, children, low, high, first, count, idx, pts, meta):
     """Split a full leaf at the median of its widest dimension; False if its points are equal."""
     spread = high[node] - low[node]
@@ -218,10 +233,13 @@ def _split_leaf(node, axis, split, children, low, high, first, count, idx, pts, 
         count[node] -= 1
         return False
     n = count[node]
-    values = np.sort(pts[node, :n, a])
+    values = _sorted(pts[node, :n, a])
     cut = values[n // 2]
-    if cut == values[0]:  # keep both sides non-empty
-        cut = values[np.searchsorted(values, values[0], side="right")]
+    if cut == values[0]:  # keep both sides non-empty: the next larger value
+        k = 1
+        while values[k] == values[0]:
+            k += 1
+        cut = values[k]
     left, right = meta[0], meta[0] + 1
     meta[0] += 2
     for child in (left, right):
@@ -234,7 +252,8 @@ def _split_leaf(node, axis, split, children, low, high, first, count, idx, pts, 
         if c == 0 or idx[node, s] < first[child]:
             first[child] = idx[node, s]
         idx[child, c] = idx[node, s]
-        pts[child, c] = pts[node, s]
+        for k in range(pts.shape[2]):  # not a row assignment, whose error compiles slowly
+            pts[child, c, k] = pts[node, s, k]
         count[child] = c + 1
     axis[node], split[node] = a, cut
     children[node, 0], children[node, 1] = left, right
