@@ -20,6 +20,9 @@ def test_compiled_and_stepped_costs_choose_the_same_actions(mountain_car_learned
     ]
     np.testing.assert_allclose(records[0].actions, records[1].actions, rtol=0, atol=1e-9)
     np.testing.assert_allclose(records[0].states, records[1].states, rtol=0, atol=1e-9)
+    # And the compiled path is deterministic: the same saved state, the same actions.
+    again = run_episode(bench._controller(mountain_car_learned, "compiled"), plant, task, seconds=4)
+    np.testing.assert_array_equal(again.actions, records[0].actions)
 
 
 def test_bench_controller_measures_both_implementations(mountain_car_learned):
