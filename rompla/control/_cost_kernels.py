@@ -83,6 +83,7 @@ def _population_costs(state, plans, block_of_step, targets, model, cost, costs, 
     nxt = np.empty(nx)
     std = np.zeros(nx)
     for p in range(plans.shape[0]):
+        # nxt: the state each period starts from; what the model does not predict carries over.
         for j in range(nx):
             nxt[j] = state[j]
         total = 0.0
