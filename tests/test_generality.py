@@ -108,6 +108,14 @@ def test_a_failure_says_why():
     assert not result.summary["phase1_success"]
     assert why(result, None).startswith("phase 1: ")
     assert "of 1 plans reached the goal in the model" in why(result, None)
+    # A plan that reached the goal and was executed as planned, but whose execution did not end
+    # in the goal: said so, not only its (small) divergence.
+    record = replace(result.kipla.history[0], plan_reached_goal=True, divergence=0.1)
+    result.kipla.history[0] = record
+    assert why(result, None).endswith(
+        "diverged by 0.10 (a match is <= 0.15); 1 matched, but ended outside the goal or left "
+        "the valid region"
+    )
 
 
 def test_a_phase2_failure_says_why():

@@ -133,12 +133,18 @@ def why(result: LearnResult, eval_success: float | None) -> str:
     summary = result.summary
     if not summary["phase1_success"]:
         history = result.kipla.history
-        reached = sum(r.plan_reached_goal for r in history)
-        closest = min((r.divergence for r in history if r.plan_reached_goal), default=np.inf)
+        tolerance = result.kipla.config.match_tolerance
+        reached = [r for r in history if r.plan_reached_goal]
+        closest = min((r.divergence for r in reached), default=np.inf)
+        missed = sum(r.divergence <= tolerance for r in reached)
         return (
-            f"phase 1: {reached} of {len(history)} plans reached the goal in the model; their "
-            f"closest execution diverged by {closest:.2f} "
-            f"(a match is <= {result.kipla.config.match_tolerance})"
+            f"phase 1: {len(reached)} of {len(history)} plans reached the goal in the model; their "
+            f"closest execution diverged by {closest:.2f} (a match is <= {tolerance})"
+            + (
+                f"; {missed} matched, but ended outside the goal or left the valid region"
+                if missed
+                else ""
+            )
         )
     if not summary["phase2_success"]:
         episodes = result.closed_loop.history
