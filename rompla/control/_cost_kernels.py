@@ -15,14 +15,7 @@ import numpy as np
 from numba import njit
 
 from rompla.learning import _local_form
-from rompla.learning._model_kernels import TWO_PI, integrate, normalised_input, set_rate
-
-
-@njit(cache=True, inline="always")
-def _wrapped(a, periodic):
-    if periodic:
-        return (a + np.pi) % TWO_PI - np.pi
-    return a
+from rompla.learning._model_kernels import integrate, normalised_input, set_rate, wrapped
 
 
 @njit(cache=True, inline="always")
@@ -31,7 +24,7 @@ def _stage(x, std, ref, weights, d, K, periodic, rail, low, high, rail_penalty):
     penalty of ``x``."""
     err = 0.0
     for j in range(x.size):
-        e = _wrapped(x[j] - ref[j], periodic[j]) * weights[j]
+        e = wrapped(x[j] - ref[j], periodic[j]) * weights[j]
         err += e * e
     total = np.sqrt(err)
     if K > 0:
@@ -40,7 +33,7 @@ def _stage(x, std, ref, weights, d, K, periodic, rail, low, high, rail_penalty):
         for j in range(x.size):
             sw = std[j] * weights[j]
             sig += sw * sw
-            e = _wrapped(x[j] + 2.0 * std[j] - ref[j], periodic[j])
+            e = wrapped(x[j] + 2.0 * std[j] - ref[j], periodic[j])
             q += e * e / d[j]
         total -= K * np.sqrt(sig) * np.exp(-0.5 * q)
     if rail_penalty > 0:

@@ -188,10 +188,9 @@ class TrackingCost:
         self.task, self.weights, self.d, self.K = task, weights, d, K
         self.rail_penalty = rail_penalty
         self.state_low, self.state_high = bounds.state_low, bounds.state_high
+        self._periodic = np.asarray(task.periodic, bool)
         # The rail is checked on non-periodic, bounded dimensions only.
-        self._rail = ~np.asarray(task.periodic, bool) & (
-            np.isfinite(self.state_low) | np.isfinite(self.state_high)
-        )
+        self._rail = ~self._periodic & (np.isfinite(self.state_low) | np.isfinite(self.state_high))
 
     def stage(self, predicted: np.ndarray, std: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """Eq. 4 for predicted states (..., nx) with confidence std (..., nx); shape (...,)."""
@@ -218,7 +217,7 @@ class TrackingCost:
         """The cost as :mod:`rompla.control._cost_kernels` takes it (with the rail penalty or
         without)."""
         return (
-            self.weights, self.d, float(self.K), np.asarray(self.task.periodic, bool), self._rail,
+            self.weights, self.d, float(self.K), self._periodic, self._rail,
             self.state_low, self.state_high, float(self.rail_penalty) if rail else 0.0,
         )  # fmt: skip
 

@@ -66,8 +66,7 @@ def _sub_form(sub, n: int) -> dict[str, np.ndarray]:
     L = np.zeros((idx.size, n, n))
     for j in range(n):
         row = np.einsum("ki,kil->kl", U[:, j], A)
-        used = (j < nr)[:, None]
-        L[:, j] = np.where(used, row, 0.0)
+        L[:, j] = np.where((j < nr)[:, None], row, 0.0)
         A -= P[:, j, :, None] * row[:, None, :]
     used = np.arange(n)[None] < nr[:, None]  # (k, n)
     beta = np.where(used, sub.rf_pvec[_k.PV_BETA, idx], 0.0)
@@ -187,11 +186,7 @@ def predict_output(xn, lo, hi, c0, b, mean, Q, F, cutoff, want_conf, w_all, w_ac
             sum_conf += w * F[k] * (1.0 + w * sig)
         sum_wy += w * yp
         sum_w += w
-    if sum_w > 0.0:
-        ym = sum_wy / sum_w
-        conf = np.sqrt(abs(sum_conf + sum_wyy - sum_wy * ym)) / sum_w if want_conf else 0.0
-        return ym, conf
-    return 0.0, _k.NO_SUPPORT_CONF if want_conf else 0.0
+    return _k._combined(sum_w, sum_wy, sum_wyy, sum_conf, want_conf)
 
 
 @njit(cache=True)

@@ -121,21 +121,18 @@ NO_SUPPORT_CONF = 1e20
 
 
 @njit(cache=True, inline="always")
-def _dist(xn, k, rf_mat, rf_vec, diag, xc):
-    """q = (x-c)ᵀ D (x-c) for RF ``k``; leaves x-c in ``xc``."""
+def _dist_full(xn, k, rf_mat, rf_vec, xc):
+    """q = (x-c)ᵀ D (x-c) for RF ``k`` of a full metric; leaves x-c in ``xc`` (a diagonal
+    metric's q is computed in place by ``_candidates``)."""
     n = xn.shape[0]
     for i in range(n):
         xc[i] = xn[i] - rf_vec[V_C, k, i]
     q = 0.0
-    if diag:
+    for j in range(n):
+        acc = 0.0
         for i in range(n):
-            q += xc[i] * rf_mat[MAT_D, k, i, i] * xc[i]
-    else:
-        for j in range(n):
-            acc = 0.0
-            for i in range(n):
-                acc += rf_mat[MAT_D, k, j, i] * xc[i]
-            q += xc[j] * acc
+            acc += rf_mat[MAT_D, k, j, i] * xc[i]
+        q += xc[j] * acc
     return q
 
 
@@ -190,9 +187,10 @@ def _candidates(xn, n_rf, rf_mat, rf_vec, diag, q_max, xc, cand, qs):
     """
     nc = 0
     if diag:
-        # The prediction's hot loop: a tight loop of its own for diagonal metrics, x-c never
-        # stored, and no branch (which RFs pass is data-dependent, so a branch is mispredicted
-        # about once per candidate; the write past the last candidate is overwritten).
+        # The prediction's hot loop: a tight loop of its own for diagonal metrics (twice as
+        # fast as through a distance function with both cases), x-c never stored, and no
+        # branch (which RFs pass is data-dependent, so a branch is mispredicted about once per
+        # candidate; the write past the last candidate is overwritten).
         n = xn.shape[0]
         for k in range(n_rf):
             q = 0.0
@@ -204,7 +202,7 @@ def _candidates(xn, n_rf, rf_mat, rf_vec, diag, q_max, xc, cand, qs):
             nc += q <= q_max
         return nc
     for k in range(n_rf):
-        q = _dist(xn, k, rf_mat, rf_vec, diag, xc)
+        q = _dist_full(xn, k, rf_mat, rf_vec, xc)
         if q <= q_max:
             cand[nc] = k
             qs[nc] = q
@@ -897,11 +895,19 @@ def _predict_row(xn, n_rf, rf, diag, kern, cutoff, q_max, want_conf, xc, xu, s, 
                 sum_conf += w * sig
             sum_wy += w * yp
             sum_w += w
+    ym, conf = _combined(sum_w, sum_wy, sum_wyy, sum_conf, want_conf)
+    return ym, conf, w_max
+
+
+@njit(cache=True, inline="always")
+def _combined(sum_w, sum_wy, sum_wyy, sum_conf, want_conf):
+    """The prediction and confidence bound from the active RFs' weighted sums
+    (``NO_SUPPORT_CONF`` where none is active; 0 unless ``want_conf``)."""
     if sum_w > 0.0:
         ym = sum_wy / sum_w
         conf = np.sqrt(abs(sum_conf + sum_wyy - sum_wy * ym)) / sum_w if want_conf else 0.0
-        return ym, conf, w_max
-    return 0.0, NO_SUPPORT_CONF if want_conf else 0.0, w_max
+        return ym, conf
+    return 0.0, NO_SUPPORT_CONF if want_conf else 0.0
 
 
 @njit(cache=True)

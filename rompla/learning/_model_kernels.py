@@ -52,6 +52,14 @@ def set_rate(x, d, y, conf, learned, dt, norm_out, nxt, std):
 
 
 @njit(cache=True, inline="always")
+def wrapped(a, periodic):
+    """``a`` wrapped into [-pi, pi) if ``periodic`` (``wrap_angles``' arithmetic)."""
+    if periodic:
+        return (a + np.pi) % TWO_PI - np.pi
+    return a
+
+
+@njit(cache=True, inline="always")
 def integrate(x, kinematic, dt, periodic, cap, want_std, nxt, std):
     """The kinematic positions, the angle wrapping and the confidence cap of ``nxt``."""
     for p in range(kinematic.shape[0]):
@@ -59,8 +67,7 @@ def integrate(x, kinematic, dt, periodic, cap, want_std, nxt, std):
         nxt[pos] = x[pos] + 0.5 * dt * (x[vel] + nxt[vel])
         std[pos] = 0.5 * dt * std[vel]
     for j in range(x.size):
-        if periodic[j]:
-            nxt[j] = (nxt[j] + np.pi) % TWO_PI - np.pi
+        nxt[j] = wrapped(nxt[j], periodic[j])
         if want_std:
             std[j] = min(std[j], cap[j])
 
