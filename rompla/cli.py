@@ -336,6 +336,23 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             out_dir=args.out,
             with_cold_start=not args.no_cold_start,
         )
+    elif args.what == "pipeline":
+        from rompla.bench import pipeline as bench
+
+        with _executor(args) as executor:
+            result = bench.run(
+                tasks=(args.task,) if args.task else bench.TASKS,
+                seeds=args.seeds or 10,
+                episodes=args.episodes if args.episodes is not None else 100,
+                curve_episodes=args.curve_episodes,
+                executor=executor,
+                rows_path=args.rows,
+                on_row=lambda row: print(bench.format_row(row), file=sys.stderr, flush=True),
+            )
+        if args.png:
+            from rompla.viz.plots import plot_learning_curves
+
+            plot_learning_curves(result, args.png)
     elif args.what == "closed-loop":
         from rompla.bench import closed_loop as bench
 
@@ -458,16 +475,26 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "bench",
-        help="benchmarks: plant, lwpr, kipla, planner, closed-loop, generality, controller",
+        help="benchmarks: plant, lwpr, kipla, planner, closed-loop, generality, controller, "
+        "pipeline",
     )
     p.add_argument(
         "what",
-        choices=["plant", "lwpr", "kipla", "planner", "closed-loop", "generality", "controller"],
+        choices=[
+            "plant",
+            "lwpr",
+            "kipla",
+            "planner",
+            "closed-loop",
+            "generality",
+            "controller",
+            "pipeline",
+        ],
     )
     p.add_argument(
         "--task",
-        help="task to measure (plant, kipla, controller; default cartpole-swingup; controller: "
-        "it and dmc:cartpole-swingup)",
+        help="task to measure (plant, kipla, controller, pipeline; default cartpole-swingup; "
+        "controller: it and dmc:cartpole-swingup; pipeline: those and mountain-car)",
     )
     p.add_argument(
         "--run",
@@ -482,7 +509,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--no-cold-start", action="store_true", help="controller: skip the compile-time check"
     )
-    p.add_argument("--seeds", type=int, help="seeds (lwpr: 5, kipla: 10)")
+    p.add_argument("--seeds", type=int, help="seeds (lwpr: 5, kipla: 10, pipeline: 10)")
     p.add_argument("--max-iterations", type=int, help="kipla: override the iteration budget")
     p.add_argument(
         "--no-plain", action="store_true", help="kipla: the derived model only, not the plain one"
@@ -493,25 +520,32 @@ def build_parser() -> argparse.ArgumentParser:
         "--episodes",
         type=int,
         help="evaluation episodes (closed-loop: per noise level and mode, 100; generality: 50; "
-        "controller: 20, suite episodes 10)",
+        "controller: 20, suite episodes 10; pipeline: 100)",
     )
+    p.add_argument(
+        "--curve-episodes",
+        type=int,
+        default=10,
+        help="pipeline: scoring episodes per point of the learning curve",
+    )
+    p.add_argument("--png", metavar="PATH", help="pipeline: the learning curves' figure")
     p.add_argument("--bench-seed", type=int, default=2026, help="generality: the draws' seed")
     p.add_argument("--per-kind", type=int, default=10, help="generality: systems of each kind")
     p.add_argument(
         "--workers",
         type=int,
-        help="kipla, closed-loop, generality: processes (default: every core)",
+        help="kipla, closed-loop, generality, pipeline: processes (default: every core)",
     )
     p.add_argument(
         "--ray",
         metavar="ADDRESS",
-        help="kipla, closed-loop, generality: run on Ray ('local' or an address)",
+        help="kipla, closed-loop, generality, pipeline: run on Ray ('local' or an address)",
     )
     p.add_argument(
         "--rows",
         metavar="PATH",
-        help="generality: append each finished row to this JSON-lines file; given the file of "
-        "an interrupted run, go on where it stopped",
+        help="generality, pipeline: append each finished row to this JSON-lines file; given the "
+        "file of an interrupted run, go on where it stopped",
     )
     p.add_argument("--time-limit", type=float, default=10.0, help="planner: seconds per trial")
     p.add_argument(

@@ -18,6 +18,7 @@ from rompla.phases.episodes import evaluate
 from rompla.phases.pipeline import learn, load_model
 from rompla.phases.settings import derive_settings
 from rompla.plants.base import ProcessNoise
+from rompla.plants.model_plant import ModelPlant
 
 TIMING = ("wall_s", "act_ms")
 
@@ -323,6 +324,7 @@ class _ProtocolOnly:
 
     def __init__(self):
         self._car = rompla.MountainCarPlant()
+        self.steps_taken = 0
         for name in ("state_names", "action_names", "periodic", "dt"):
             setattr(self, name, getattr(self._car, name))
         for name in ("state_low", "state_high", "action_low", "action_high"):
@@ -336,10 +338,11 @@ class _ProtocolOnly:
         return self._car.reset(state, seed=seed)
 
     def step(self, action):
+        self.steps_taken += 1  # interaction, counted at the plant
         return self._car.step(action)
 
     def rollout(self, states, actions):
-        return self._car.rollout(states, actions)
+        raise AssertionError("learning must not run the real plant in a batch")
 
     def is_valid(self, states):
         return self._car.is_valid(states)
@@ -360,6 +363,8 @@ def test_a_plant_of_the_protocol_alone_learns_like_the_built_in_one():
     assert result.summary["phase2_episodes"] == 2
     for key in ("success", "phase1_iterations", "phase2_episodes", "real_interaction_s"):
         assert result.summary[key] == reference.summary[key], key
+    # every second of interaction is counted, and nothing else
+    assert result.summary["real_interaction_s"] == pytest.approx(plant.steps_taken * plant.dt)
     with pytest.raises(ValueError, match="set_noise"):
         ClosedLoopLearner(
             plant, task, result.controller, config=Phase2Config(learning_noise=0.1), rng=0
@@ -385,3 +390,58 @@ def test_learning_noise_is_switched_off_after_each_episode():
     learner.run()
     assert len(during) == round(5.0 / plant.dt) and set(during) == {0.2}  # on while learning
     assert after == [own] and plant.noise == own  # ... and the plant's own noise back after
+
+
+def test_a_model_plant_steps_as_its_model_does_with_the_plants_noise():
+    car = rompla.MountainCarPlant(noise=ProcessNoise(force_std=0.1), rng=5)
+    dream = ModelPlant(
+        TrueModel.of_plant(rompla.MountainCarPlant()), car, noise=ProcessNoise(0.1), rng=5
+    )
+    assert dream.state_names == car.state_names and dream.dt == car.dt
+    start = np.array([-0.5, 0.0])
+    car.reset(start), dream.reset(start)
+    # within the bounds, pushed: the true model's own input clipping never bites
+    for action in np.random.default_rng(0).uniform(-0.5, 0.5, (50, 1)):
+        np.testing.assert_array_equal(dream.step(action)[0], car.step(action)[0])
+    with pytest.raises(ValueError, match="the plant has 4 and 1"):
+        ModelPlant(TrueModel.of_plant(car), rompla.make("cartpole-swingup")[0])
+    slow = rompla.MountainCarPlant()
+    slow.dt = 2.0
+    with pytest.raises(ValueError, match="dt"):
+        ModelPlant(TrueModel.of_plant(car), slow)
+
+
+def test_imagined_episodes_are_the_controllers_episodes_in_the_model(mountain_car_learned):
+    plant, task = rompla.make("mountain-car")
+    controller = load_controller(mountain_car_learned)
+    config = Phase2Config(episode_seconds=200.0, until_decided=True, imagined_episodes=1)
+    learner = ClosedLoopLearner(plant, task, controller, config=config, rng=0)
+    seen = controller.model.n_samples_seen
+    # a model that learned the car reaches the flag in its dreams as the car does for real
+    real = rompla.run_episode(controller, plant, task, seconds=200.0, until_decided=True)
+    assert real.success and learner.imagine(2) == 1.0
+    assert controller.model.n_samples_seen == seen and not learner.history  # nothing learned
+    # a car without a motor never leaves the valley, whatever the controller does
+    stalled = rompla.MountainCarPlant(rompla.MountainCarParams(power=0.0))
+    controller.model = TrueModel.of_plant(stalled)
+    learner.config = replace(config, episode_seconds=20.0)
+    assert learner.imagine(1) == 0.0
+
+
+def test_the_stop_rule_waits_for_the_imagined_episodes():
+    plant, task, controller = _mc_reference_controller()
+    config = Phase2Config(stable_episodes=2, imagined_episodes=4, imagined_success=0.75)
+    learner = ClosedLoopLearner(plant, task, controller, config=config)
+    from rompla.phases.closed_loop import EpisodeSummary
+
+    def episode(i, imagined):
+        return EpisodeSummary(
+            i, True, True, True, True, 0.1, 1, 1.0, 0.0, 0.0, 1, imagined_success=imagined
+        )
+
+    learner.history = [episode(1, None), episode(2, None)]
+    assert not learner.solved  # stable in reality, not yet judged in the model
+    learner.history[-1] = episode(2, 0.5)
+    assert not learner.solved
+    learner.history[-1] = episode(2, 0.75)
+    assert learner.solved

@@ -315,6 +315,37 @@ def test_run_episode_holds_the_task_s_hold():
     assert run_episode(Push(0.0), plant, task, seconds=0.1, start=upright).success
 
 
+def test_an_episode_until_decided_ends_when_its_outcome_is():
+    plant, task = rompla.make("cartpole-swingup")
+    start = [0.01, 0, 0, 0]  # in the goal; uncontrolled, the pole falls slowly
+    full = run_episode(Push(0.0), plant, task, seconds=3.0, start=start)
+    fall = int(np.argmax(~task.holds(full.states)))  # the first state outside the hold
+    assert 0 < fall < len(full.actions) and not full.success
+    # the fall decides a failure: the episode ends there, the same failure
+    fell = run_episode(Push(0.0), plant, task, seconds=3.0, start=start, until_decided=True)
+    assert len(fell.actions) == fall and not fell.success and fell.reached_goal
+    np.testing.assert_array_equal(fell.states, full.states[: fall + 1])
+    # a hold of its own length decides a success once it has passed
+    short = replace(task, hold=Hold(("theta",), seconds=(fall - 10) * plant.dt))
+    held = run_episode(Push(0.0), plant, short, seconds=3.0, start=start, until_decided=True)
+    assert len(held.actions) == fall - 10 and held.success and held.balanced
+    assert run_episode(Push(0.0), plant, short, seconds=3.0, start=start).success  # the same
+    # a hold to the end is decided at the end: a success runs its full length
+    upright = run_episode(
+        Push(0.0), plant, task, seconds=0.2, start=np.zeros(4), until_decided=True
+    )
+    assert upright.success and len(upright.actions) == round(0.2 / plant.dt)
+    # a task that holds nothing is decided at the goal's first entry: the mountain car's flag
+    car_plant, car = rompla.make("mountain-car")
+    climb = run_episode(Push(1.0), car_plant, car, seconds=20.0, start=[0.3, 0.04])
+    entry = int(np.argmax(car.is_goal(climb.states)))
+    assert climb.success and 0 < entry < len(climb.actions)
+    flag = run_episode(
+        Push(1.0), car_plant, car, seconds=20.0, start=[0.3, 0.04], until_decided=True
+    )
+    assert len(flag.actions) == entry and flag.success
+
+
 def test_hold_is_by_name_whatever_the_state_order():
     """The cart-pole with the cart first: the pole (second) must stay up, not the cart."""
     order = [("x", "slider", "pos"), ("theta", "hinge", "pos")]

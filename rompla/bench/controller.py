@@ -27,11 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from rompla.bench import scoring
 from rompla.control.controller import Controller, load_controller
-from rompla.phases.episodes import evaluate
 from rompla.phases.pipeline import learn
-from rompla.phases.settings import NOISE_FRACTION_OF_ACTION
-from rompla.plants.base import ProcessNoise
 from rompla.tasks.registry import make
 
 __all__ = ["compile_kernels", "format_table", "run"]
@@ -76,24 +74,6 @@ def _controller(run_dir: Path, implementation: str) -> Controller:
     return controller
 
 
-def _score(timed: _Timed, task_name: str, episodes: int, seed: int) -> dict:
-    """Success under noise, or the suite's return for a dm_control task."""
-    plant, task = make(task_name)
-    if task_name.startswith("dmc:"):
-        from rompla.plants.dmc import suite_score
-
-        score = suite_score(timed, plant, episodes=episodes, seed=seed)
-        return {"suite_return": score["mean_return"]}
-    half_range = float(np.max(plant.action_high - plant.action_low) / 2)
-    noise = NOISE_FRACTION_OF_ACTION * half_range
-
-    def make_plant(plant_seed: int):
-        return make(task_name, noise=ProcessNoise(force_std=noise), rng=plant_seed)[0]
-
-    result = evaluate(timed, make_plant, task, episodes=episodes, rng=seed)
-    return {"success": result["success_rate"], "noise": noise}
-
-
 def measure(run_dir: str | os.PathLike, *, episodes: int, seed: int = 0) -> dict:
     """Both implementations of the controller in ``run_dir`` over the same episodes."""
     run_dir = Path(run_dir)
@@ -102,7 +82,7 @@ def measure(run_dir: str | os.PathLike, *, episodes: int, seed: int = 0) -> dict
     row: dict = {"task": task_name, "run": str(run_dir), "dt_ms": 1e3 * dt}
     for implementation in IMPLEMENTATIONS:
         timed = _Timed(_controller(run_dir, implementation))
-        score = _score(timed, task_name, episodes, seed)
+        score = scoring.score(timed, task_name, episodes=episodes, seed=seed)
         steps = np.asarray(timed.step_s)
         median = float(np.median(steps))
         row[implementation] = {

@@ -10,16 +10,15 @@ the next draw and counted.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import replace
-from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from rompla.bench.rows import RowsFile
 from rompla.learning.model import TrueModel
 from rompla.phases.episodes import evaluate
 from rompla.phases.pipeline import LearnResult, learn
@@ -199,19 +198,6 @@ def _draws(kind: str, seed: int) -> Iterator[dict]:
         yield draw(kind, rng)
 
 
-def _read_rows(path: Path | None, header: dict) -> dict[tuple[str, int], dict]:
-    """Rows a previous run of the same bench wrote to ``path``, by (kind, draw)."""
-    if path is None or not path.is_file():
-        return {}
-    lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    if not lines or lines[0] != header:
-        raise ValueError(
-            f"{path} holds rows of another bench run (its first line is {lines[:1]}, expected "
-            f"{header}); pass another --rows file"
-        )
-    return {(r["kind"], r["draw"]): r for r in lines[1:]}
-
-
 def run(
     *,
     seed: int = 2026,
@@ -240,18 +226,15 @@ def run(
         the counts learned and robust, and the medians.
     """
     header = {"bench": "generality", "seed": seed, "episodes": episodes}
-    path = None if rows_path is None else Path(rows_path)
-    done = _read_rows(path, header)
-    if path is not None and not path.is_file():
-        path.write_text(json.dumps(header) + "\n")
+    rows_file = RowsFile(rows_path, header, key=lambda row: (row["kind"], row["draw"]))
+    done = rows_file.done
     streams = {kind: enumerate(_draws(kind, seed)) for kind in KINDS}
     rows: dict[tuple[str, int], dict] = {}
 
     def accept(row: dict, *, record: bool) -> None:
         rows[(row["kind"], row["draw"])] = row
-        if record and path is not None:
-            with path.open("a") as f:
-                f.write(json.dumps(row) + "\n")
+        if record:
+            rows_file.append(row)
         if on_row is not None:
             on_row(row)
 

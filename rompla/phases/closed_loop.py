@@ -9,6 +9,7 @@ holds it) and its tracking error is low and stable over several episodes.
 
 from __future__ import annotations
 
+import copy
 import os
 import time
 from collections.abc import Callable, Iterator
@@ -25,6 +26,7 @@ from rompla.learning.model import ForwardModel, LWPRModel, model_size
 from rompla.persistence import load_checkpoint, save_checkpoint
 from rompla.phases.episodes import EpisodeRecord, run_episode
 from rompla.plants.base import Plant, ProcessNoise
+from rompla.plants.model_plant import ModelPlant
 from rompla.tasks.task import Task
 from rompla.utils import as_rng
 
@@ -42,9 +44,21 @@ class Phase2Config:
     Attributes:
         max_episodes: give up after this many episodes.
         episode_seconds: length of an episode, s.
+        until_decided: an episode ends once its outcome is decided (``run_episode``'s
+            ``until_decided``): a pole that fell, or a flag reached.  What would follow teaches
+            the model little about tracking the reference.
         stable_episodes: learning ends after this many consecutive successful episodes whose
-            tracking MSE is stable (each within ``mse_rtol`` of their mean).
-        mse_rtol: see ``stable_episodes``.
+            tracking MSE is stable (each within ``mse_rtol`` times their mean plus ``mse_atol``
+            of their mean).
+        mse_rtol, mse_atol: see ``stable_episodes``; ``mse_atol`` (squared task-metric units)
+            keeps differences among MSEs near zero from counting as instability.
+        imagined_episodes: with > 0, the stable successes must also be confirmed in the model:
+            after them a copy of the controller runs this many episodes in the learned model
+            (:class:`~rompla.plants.model_plant.ModelPlant`) under the learning noise, and
+            learning ends only if at least ``imagined_success`` of them succeed.  A controller
+            is then judged on many noisy episodes at no cost in real interaction, so fewer real
+            ones are needed.
+        imagined_success: see ``imagined_episodes``.
         learning_noise: force-disturbance std during learning episodes (the plant's units);
             0 learns in the nominal system.
         replay_passes: extra passes of the model over all phase-2 transitions after each
@@ -59,8 +73,12 @@ class Phase2Config:
 
     max_episodes: int = 20
     episode_seconds: float = 10.0
+    until_decided: bool = False
     stable_episodes: int = 3
     mse_rtol: float = 0.5
+    mse_atol: float = 0.0
+    imagined_episodes: int = 0
+    imagined_success: float = 0.95
     learning_noise: float = 0.0
     replay_passes: int = 0
     smoothing_order: int | None = None
@@ -72,6 +90,13 @@ class Phase2Config:
             raise ValueError("max_episodes and stable_episodes must be >= 1")
         if not self.episode_seconds > 0 or not self.mse_rtol > 0 or self.learning_noise < 0:
             raise ValueError("need episode_seconds > 0, mse_rtol > 0 and learning_noise >= 0")
+        if self.mse_atol < 0:
+            raise ValueError(f"mse_atol must be >= 0, got {self.mse_atol}")
+        if self.imagined_episodes < 0 or not 0 < self.imagined_success <= 1:
+            raise ValueError(
+                "need imagined_episodes >= 0 and 0 < imagined_success <= 1, got "
+                f"{self.imagined_episodes} and {self.imagined_success}"
+            )
         if self.replay_passes < 0:
             raise ValueError(f"replay_passes must be >= 0, got {self.replay_passes}")
         if self.max_goal_lag is not None and not self.max_goal_lag >= 0:
@@ -93,6 +118,11 @@ class EpisodeSummary:
     wall_s: float
     act_ms: float  # mean controller latency per step
     model_rfs: int
+    # the stop rule after this episode: successes in a row so far, the success rate of the
+    # episodes imagined in the model (None: none were run), and whether it stopped
+    successes_in_a_row: int = 0
+    imagined_success: float | None = None
+    stop: bool = False
 
 
 EpisodeCallback = Callable[["ClosedLoopLearner", EpisodeSummary, EpisodeRecord], None]
@@ -146,12 +176,42 @@ class ClosedLoopLearner:
 
     @property
     def solved(self) -> bool:
+        if not self._stable():
+            return False
+        if self.config.imagined_episodes == 0:
+            return True
+        imagined = self.history[-1].imagined_success
+        return imagined is not None and imagined >= self.config.imagined_success
+
+    def _stable(self) -> bool:
+        """The last ``stable_episodes`` real episodes succeeded with a stable tracking MSE."""
         k = self.config.stable_episodes
         recent = self.history[-k:]
         if len(recent) < k or not all(e.success for e in recent):
             return False
         mse = np.array([e.tracking_mse for e in recent])
-        return bool(np.all(np.abs(mse - mse.mean()) <= self.config.mse_rtol * mse.mean()))
+        bound = self.config.mse_rtol * mse.mean() + self.config.mse_atol
+        return bool(np.all(np.abs(mse - mse.mean()) <= bound))
+
+    def imagine(self, episodes: int) -> float:
+        """Success rate of a copy of the controller over ``episodes`` episodes in the learned
+        model, under the learning noise (nothing is learned, nothing real is run)."""
+        controller = copy.deepcopy(self.controller)
+        noise = ProcessNoise(force_std=self.config.learning_noise)
+        wins = 0
+        for _ in range(episodes):
+            dream = ModelPlant(
+                controller.model, self.plant, noise=noise, rng=int(self.rng.integers(2**31))
+            )
+            record = run_episode(
+                controller,
+                dream,
+                self.task,
+                seconds=self.config.episode_seconds,
+                until_decided=self.config.until_decided,
+            )
+            wins += record.success
+        return wins / episodes
 
     def run(self) -> list[EpisodeSummary]:
         """Episodes until :attr:`solved` or ``config.max_episodes``."""
@@ -166,7 +226,11 @@ class ClosedLoopLearner:
             self.plant.reset(self.task.start, seed=noise_seed)
             start = time.perf_counter()
             record = run_episode(
-                self.controller, self.plant, self.task, seconds=self.config.episode_seconds
+                self.controller,
+                self.plant,
+                self.task,
+                seconds=self.config.episode_seconds,
+                until_decided=self.config.until_decided,
             )
             control_s = time.perf_counter() - start
         learn_from_run(
@@ -194,6 +258,11 @@ class ClosedLoopLearner:
             model_rfs=model_size(self.model),
         )
         self.history.append(summary)
+        previous = self.history[-2].successes_in_a_row if len(self.history) > 1 else 0
+        summary.successes_in_a_row = previous + 1 if summary.success else 0
+        if self.config.imagined_episodes and self._stable():
+            summary.imagined_success = self.imagine(self.config.imagined_episodes)
+        summary.stop = self.solved
         self.last_record = record
         if self.checkpoint_dir is not None:
             self.save_checkpoint(self.checkpoint_dir)

@@ -32,7 +32,8 @@ class EpisodeRecord:
         balanced: from its first entry into the goal region, for ``task.hold.seconds`` (or to
             the end), the held dimensions stayed near the goal (:meth:`Task.holds`).
         valid: the episode never left the valid region (the rail).
-        success: ``reached_goal and balanced and valid`` over the full duration.
+        success: ``reached_goal and balanced and valid``, over the full duration or until the
+            outcome was decided (``run_episode``'s ``until_decided``).
         goal_time: time of the first entry into the goal region (NaN if never), s.
     """
 
@@ -56,6 +57,7 @@ def run_episode(
     *,
     seconds: float = 10.0,
     start: np.ndarray | None = None,
+    until_decided: bool = False,
 ) -> EpisodeRecord:
     """Run ``controller`` (``reset()``, ``act(state)``) on ``plant`` from ``start``.
 
@@ -69,6 +71,11 @@ def run_episode(
         seconds: episode length; stops early when the state leaves the valid region or the
             plant ends the run by itself (``plant.ended``; complete, if valid).
         start: start state (default ``task.start``).
+        until_decided: stop as soon as the outcome is decided: the hold broken after the goal
+            was reached is a failure; a hold kept for ``task.hold.seconds`` (at once when the
+            task holds nothing) is a success, and what follows it is not judged.  A hold to the
+            episode's end is decided at its end, so such an episode stops early only when it
+            fails.
 
     Returns:
         The :class:`EpisodeRecord`.
@@ -76,14 +83,16 @@ def run_episode(
     if not seconds > 0:
         raise ValueError(f"seconds must be > 0, got {seconds!r}")
     steps = round(seconds / plant.dt)
+    decisive = _decisive_steps(task, plant.dt)
     state = plant.reset(task.start if start is None else start)
     if hasattr(controller, "reset"):
         controller.reset()
     reference = getattr(controller, "reference", None)
     no_point = np.full(task.state_dim, np.nan)
     states, actions, ref_idx, ref_states = [state], [], [], []
-    valid = True
-    for _ in range(steps):
+    valid, decided = True, False
+    entry = 0 if until_decided and task.is_goal(state) else None
+    for step in range(1, steps + 1):
         action = controller.act(state)
         ref_idx.append(-1 if reference is None else reference.index)
         ref_states.append(no_point if reference is None else reference.point)
@@ -92,6 +101,15 @@ def run_episode(
         actions.append(np.asarray(action, float))
         if not valid or getattr(plant, "ended", False):
             break
+        if until_decided:
+            if entry is None and task.is_goal(state):
+                entry = step
+            if entry is not None:
+                decided = not task.holds(state) or (
+                    decisive is not None and step - entry >= decisive
+                )
+                if decided:
+                    break
     states_a = np.asarray(states)
     ref_a = np.asarray(ref_states, float)
     err = task.difference(states_a[:-1], ref_a) * task.weights
@@ -103,7 +121,7 @@ def run_episode(
     if reached and task.hold.seconds is not None:
         held = slice(first, first + round(task.hold.seconds / plant.dt) + 1)
     balanced = bool(reached and np.all(task.holds(states_a[held])))
-    complete = valid and (len(actions) == steps or getattr(plant, "ended", False))
+    complete = valid and (len(actions) == steps or decided or getattr(plant, "ended", False))
     return EpisodeRecord(
         times=plant.dt * np.arange(len(states_a)),
         states=states_a,
@@ -117,6 +135,13 @@ def run_episode(
         success=bool(reached and balanced and complete),
         goal_time=float(first * plant.dt) if reached else np.nan,
     )
+
+
+def _decisive_steps(task: Task, dt: float) -> int | None:
+    """Control periods after the goal's first entry that decide a success (None: the end)."""
+    if not task.hold.names:
+        return 0
+    return None if task.hold.seconds is None else round(task.hold.seconds / dt)
 
 
 def evaluate(

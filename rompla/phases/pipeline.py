@@ -15,7 +15,7 @@ from rompla.control.controller import Controller
 from rompla.control.smoothing import make_reference
 from rompla.learning.model import ForwardModel, LWPRModel, model_size
 from rompla.persistence import write_json
-from rompla.phases.closed_loop import ClosedLoopLearner, EpisodeSummary
+from rompla.phases.closed_loop import ClosedLoopLearner, EpisodeCallback, EpisodeSummary
 from rompla.phases.kipla import IterationRecord, KiPLA
 from rompla.phases.settings import Settings, derive_settings
 from rompla.plants.base import Plant
@@ -223,6 +223,7 @@ def learn(
     resume: bool = False,
     logger: Logger | None = None,
     progress: bool = False,
+    on_episode: EpisodeCallback | None = None,
 ) -> LearnResult:
     """RoMPLA from scratch (Fig. 3): phase 1, smoothing, phase 2; returns the controller.
 
@@ -238,6 +239,8 @@ def learn(
         resume: continue the run in ``out_dir`` (either phase).
         logger: receives trees, trajectories, episodes and error curves.
         progress: print progress bars.
+        on_episode: called after every phase-2 episode with ``(learner, summary, record)``
+            (e.g. a benchmark's learning curve).
     """
     logger = logger or NullLogger()
     settings = settings or derive_settings(plant, task)
@@ -273,6 +276,8 @@ def learn(
             bar.set_postfix(mse=f"{episode.tracking_mse:.4f}", ok=episode.success)
         if out is not None:
             write_json(out / "phase2.json", learner.summary())
+        if on_episode is not None:
+            on_episode(learner, episode, record)
 
     if resume_phase2:
         learner = ClosedLoopLearner.resume(

@@ -6,6 +6,13 @@ Its rules:
 
 - **Time scale.** An action is held, in planning and in GAL-MPC's blocks, for about a hundredth
   of the task's horizon (0.1 s for a 10 s swing-up task), at least one control period.
+- **Episodes end once their outcome is decided**: a phase-2 episode ends when the hold breaks
+  (the pole fell), or once the task's hold has passed (the mountain car's flag).  Ending
+  successes earlier, once the goal was held a fifth or a tenth of the horizon, was tried and
+  dropped: controllers then passed the stop rule that failed whole episodes.
+- **Phase 2 stops on evidence from the model.** Its stop rule asks for two stable real
+  successes, then judges the controller on twenty noisy episodes in the learned model
+  (``Phase2Config.imagined_episodes``) instead of five real ones.
 - **Learning noise.** Phase 2 learns under a force disturbance of a tenth of the largest action
   half-range, in the actuators' units (1 N for the paper's ±10 N cart), on plants that can be
   disturbed (``set_noise``).
@@ -57,6 +64,7 @@ NOISE_FRACTION_OF_ACTION = 0.1
 NODES_PER_HOLD = 40
 ITERATIONS_PER_INPUT = 30
 EPISODES_PER_INPUT = 5
+MATCH_TOLERANCE = 0.15
 
 
 @dataclass(frozen=True)
@@ -120,7 +128,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
         lwpr={"init_D": 5.0, "init_alpha": 50.0, "w_gen": 0.2, "diag_only": True},
         kipla=KiPLAConfig(
             max_iterations=ITERATIONS_PER_INPUT * inputs,
-            match_tolerance=0.15,
+            match_tolerance=MATCH_TOLERANCE,
             replay_passes=2,
             # Of five plans the one through where the model is surest is executed: it runs
             # where the model has data, so it is the likeliest to execute as planned.
@@ -141,9 +149,18 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
         phase2=Phase2Config(
             max_episodes=EPISODES_PER_INPUT * inputs,
             episode_seconds=task.horizon,
-            # Five stable successes in a row: fewer can pass by luck with a controller that
-            # then fails under noise.
-            stable_episodes=5,
+            until_decided=True,
+            # Two stable real successes in a row, then twenty noisy episodes in the learned
+            # model, of which 95 % must succeed: the controller is judged on many episodes at no
+            # cost in interaction.  Two real ones alone can pass by luck with a controller
+            # that then fails under noise; five real ones cost 50 s of balancing.
+            stable_episodes=2,
+            imagined_episodes=20,
+            imagined_success=0.95,
+            # Tracking MSEs that differ by less than half the phase-1 match tolerance, squared,
+            # differ by noise: without it, episodes that end at the mountain car's flag (MSEs
+            # of 0.002-0.01) never counted as stable.
+            mse_atol=(MATCH_TOLERANCE / 2) ** 2,
             # Noise is an optional capability of a plant: one without it learns without.
             learning_noise=NOISE_FRACTION_OF_ACTION * action_half_range
             if hasattr(plant, "set_noise")

@@ -13,7 +13,7 @@ import numpy as np
 
 from rompla.viz.logger import split_at_wraps
 
-__all__ = ["plot_run", "plot_sweep"]
+__all__ = ["plot_learning_curves", "plot_run", "plot_sweep"]
 
 _WINDOW = 25
 
@@ -198,3 +198,24 @@ def plot_sweep(result: dict, out_dir: str | os.PathLike) -> Path:
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+def plot_learning_curves(result: dict, path: str | os.PathLike) -> None:
+    """``rompla bench pipeline``'s learning curves (its ``result``), one panel per task: the
+    score against the seconds of interaction, a line per seed."""
+    plt = _pyplot()
+    tasks = list(result["summary"])
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.6), squeeze=False)
+    for ax, task_name in zip(axes[0], tasks, strict=True):
+        metric = result["summary"][task_name]["metric"]
+        for r in result["rows"]:
+            if r["task"] == task_name and r.get("curve"):
+                x = [p["interaction_s"] for p in r["curve"]]
+                ax.plot(x, [p[metric] for p in r["curve"]], marker=".", label=f"seed {r['seed']}")
+        ax.set_title(task_name)
+        ax.set_xlabel("real interaction while learning, s")
+        ax.set_ylabel("suite return" if metric == "suite_return" else "success at 10 % noise")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -210,6 +210,19 @@ class RerunLogger:
         if np.isfinite(episode.tracking_mse):
             self.rec.log("phase2/tracking_mse", rr.Scalars(episode.tracking_mse))
         self.rec.log("phase2/success", rr.Scalars(float(episode.success)))
+        # the stop rule's count, and the episode it stopped at
+        self.rec.log("phase2/successes_in_a_row", rr.Scalars(episode.successes_in_a_row))
+        if episode.imagined_success is not None:
+            self.rec.log("phase2/imagined_success", rr.Scalars(episode.imagined_success))
+        if episode.stop:
+            self.rec.log(
+                "phase2/stop",
+                rr.TextLog(
+                    f"stopped after episode {episode.episode}: {episode.successes_in_a_row} "
+                    f"successes in a row, {episode.real_interaction_s:.1f} s of phase-2 "
+                    "interaction"
+                ),
+            )
         self.rec.log("phase2/act_ms", rr.Scalars(episode.act_ms))
         self.rec.log("model/receptive_fields", rr.Scalars(episode.model_rfs))
 

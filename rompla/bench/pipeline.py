@@ -1,0 +1,220 @@
+"""``rompla bench pipeline``: all the real interaction RoMPLA needs, and what its controller does.
+
+Per task and seed, learning from scratch (both phases, the derived settings):
+
+- the seconds of interaction with the plant while learning, by phase: every step of phase 1's
+  executions and of phase 2's episodes, counted by the learners (``real_interaction_s``);
+- the wall clock of the whole learning run;
+- a learning curve: after phase 1 and after every phase-2 episode, a copy of the controller as it
+  stands is scored (:func:`rompla.bench.scoring.score`: success at a force noise of a tenth of
+  the action half-range, or the suite's return on dm_control) over ``curve_episodes`` episodes.
+  Those episodes are not learning: they are not counted, and the learner never sees them (a deep
+  copy of the controller, plants of their own seeds);
+- the final controller's score over ``episodes`` episodes, not counted either.
+
+The seeds: 0-9 for the paper's cart-pole and the mountain car; on ``dmc:cartpole-swingup``,
+0-3 and four seeds fixed here before any run looked at them (:data:`DMC_SEEDS`).
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from rompla.bench.rows import RowsFile
+from rompla.bench.scoring import score
+from rompla.control.controller import Controller
+from rompla.phases.closed_loop import ClosedLoopLearner
+from rompla.phases.pipeline import learn
+from rompla.sweeps.executor import Executor, JobError, or_local, run_jobs
+from rompla.tasks.registry import make
+
+__all__ = ["DMC_SEEDS", "TASKS", "format_table", "learn_one", "run", "summarise"]
+
+TASKS = ("cartpole-swingup", "mountain-car", "dmc:cartpole-swingup")
+DMC_SEEDS = (0, 1, 2, 3, 50, 51, 52, 53)
+
+
+def seeds_of(task_name: str, seeds: int) -> list[int]:
+    """The bench's first ``seeds`` seeds of a task (see the module docstring)."""
+    if task_name.startswith("dmc:"):
+        return list(DMC_SEEDS[:seeds])
+    return list(range(seeds))
+
+
+def learn_one(task_name: str, seed: int, episodes: int, curve_episodes: int) -> dict:
+    """One row: learn ``task_name`` from scratch with ``seed``, its curve, its final score."""
+    plant, task = make(task_name)
+    curve: list[dict] = []
+
+    def point(controller: Controller, phase2_s: float, episode: int) -> dict:
+        # A copy is scored, so that scoring changes nothing the learner holds.
+        scored = score(
+            copy.deepcopy(controller), task_name, episodes=curve_episodes, seed=10_000 + seed
+        )
+        return {"phase2_s": phase2_s, "phase2_episode": episode, **scored}
+
+    def on_episode(learner: ClosedLoopLearner, summary, record) -> None:
+        curve.append(point(learner.controller, summary.real_interaction_s, summary.episode))
+
+    start = time.perf_counter()
+    result = learn(plant, task, seed=seed, on_episode=on_episode)
+    wall = time.perf_counter() - start
+    s = result.summary
+    if result.controller is not None:  # the controller as phase 1 left it
+        c = result.controller
+        phase1 = Controller.for_plant(
+            result.phase1_model,
+            plant,
+            task,
+            c.reference_times,
+            c.reference_states,
+            config=c.config,
+            rng=seed,
+        )
+        curve.insert(0, point(phase1, 0.0, 0))
+    for p in curve:
+        p["interaction_s"] = s["phase1_real_interaction_s"] + p["phase2_s"]
+    row = {
+        "task": task_name,
+        "seed": seed,
+        "learned": s["success"],
+        "phase1_learned": s["phase1_success"],
+        "phase1_s": s["phase1_real_interaction_s"],
+        "phase2_s": s["phase2_real_interaction_s"],
+        "total_s": s["real_interaction_s"],
+        "env_steps": round(s["real_interaction_s"] / plant.dt),
+        "phase1_iterations": s["phase1_iterations"],
+        "phase2_episodes": s["phase2_episodes"],
+        "wall_s": wall,
+        "curve": curve,
+        "final": None,
+    }
+    if result.controller is not None:
+        row["final"] = score(result.controller, task_name, episodes=episodes, seed=20_000 + seed)
+    return row
+
+
+def run(
+    *,
+    tasks: Sequence[str] = TASKS,
+    seeds: int = 10,
+    episodes: int = 100,
+    curve_episodes: int = 10,
+    executor: Executor | None = None,
+    rows_path: str | os.PathLike | None = None,
+    on_row: Callable[[dict], None] | None = None,
+    job: Callable[[str, int, int, int], dict] = learn_one,
+) -> dict:
+    """Learn every task on its first ``seeds`` seeds (dm_control: at most 8).
+
+    Args:
+        tasks: registry names.
+        seeds: seeds per task.
+        episodes: the final controller's scoring episodes (dm_control: suite episodes).
+        curve_episodes: scoring episodes per point of the learning curve.
+        executor: where the runs go, one job each (default: a local process per core).
+        rows_path: a JSON-lines file each finished row is appended to; a run given the file of
+            an interrupted one goes on where it stopped.
+        on_row: called with each finished row (e.g. to print it).
+        job: ``(task, seed, episodes, curve_episodes) -> row`` (default :func:`learn_one`).
+
+    Returns:
+        The options, the rows by task and seed, and per task the medians (:func:`summarise`).
+    """
+    if seeds < 1 or episodes < 1 or curve_episodes < 1:
+        raise ValueError("seeds, episodes and curve_episodes must be >= 1")
+    header = {"bench": "pipeline", "episodes": episodes, "curve_episodes": curve_episodes}
+    rows_file = RowsFile(rows_path, header, key=lambda row: (row["task"], row["seed"]))
+    rows: dict[tuple[str, int], dict] = {}
+
+    def accept(key: tuple[str, int], row: dict | JobError) -> None:
+        if isinstance(row, JobError):  # reported, not recorded: a rerun tries it again
+            row = {"task": key[0], "seed": key[1], "learned": False, "error": str(row)}
+        else:
+            rows_file.append(row)
+        rows[key] = row
+        if on_row is not None:
+            on_row(row)
+
+    keys = [(t, s) for t in tasks for s in seeds_of(t, seeds)]
+    for key in keys:
+        if key in rows_file.done:
+            rows[key] = rows_file.done[key]
+            if on_row is not None:
+                on_row(rows[key])
+    jobs = [(k, job, (*k, episodes, curve_episodes)) for k in keys if k not in rows]
+    with or_local(executor) as executor:
+        run_jobs(executor, jobs, on_done=accept)
+    ordered = [rows[k] for k in keys]
+    return {**header, "rows": ordered, "summary": summarise(ordered)}
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Per task: seeds learned, the medians of interaction and wall clock, the final scores."""
+    out = {}
+    for task_name in dict.fromkeys(r["task"] for r in rows):
+        mine = [r for r in rows if r["task"] == task_name]
+        ok = [r for r in mine if "error" not in r]
+
+        finals = [r["final"] for r in ok if r["final"] is not None]
+        metric = "suite_return" if finals and "suite_return" in finals[0] else "success"
+        scores = [f[metric] for f in finals]
+        out[task_name] = {
+            "seeds": len(mine),
+            "learned": sum(bool(r["learned"]) for r in mine),
+            **{
+                f"median_{f}": _median([r[f] for r in ok])
+                for f in ("phase1_s", "phase2_s", "total_s", "wall_s", "env_steps")
+            },
+            "metric": metric,
+            "median_final": _median(scores),
+            "min_final": float(np.min(scores)) if len(scores) == len(mine) else float("nan"),
+        }
+    return out
+
+
+def _median(values: list) -> float:
+    return float(np.median(values)) if values else float("nan")
+
+
+def format_row(r: dict) -> str:
+    """One Markdown table row."""
+    if "error" in r:
+        return f"| {r['task']} | {r['seed']} | error: {r['error'][:80]} | | | | | | |"
+    final = r["final"]
+    if final is None:
+        shown = "-"
+    elif "suite_return" in final:
+        shown = f"return {final['suite_return']:.0f}"
+    else:
+        shown = f"{final['success']:.0%}"
+    return (
+        f"| {r['task']} | {r['seed']} | {'yes' if r['learned'] else 'NO'} | "
+        f"{r['phase1_s']:.1f} | {r['phase2_s']:.1f} | {r['total_s']:.1f} | {r['env_steps']} | "
+        f"{r['wall_s']:.0f} | {shown} |"
+    )
+
+
+def format_table(result: dict) -> str:
+    """The rows, then one line of medians per task."""
+    lines = [
+        f"final score over {result['episodes']} episodes (not counted); curve points over "
+        f"{result['curve_episodes']}",
+        "| task | seed | learned | phase-1 s | phase-2 s | total s | env steps | wall s | final |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        *(format_row(r) for r in result["rows"]),
+    ]
+    for task_name, s in result["summary"].items():
+        lines.append(
+            f"{task_name}: learned {s['learned']}/{s['seeds']}; medians: phase 1 "
+            f"{s['median_phase1_s']:.1f} s, phase 2 {s['median_phase2_s']:.1f} s, total "
+            f"{s['median_total_s']:.1f} s ({s['median_env_steps']:.0f} env steps), wall "
+            f"{s['median_wall_s']:.0f} s; final {s['metric']}: median {s['median_final']:.3g}, "
+            f"worst {s['min_final']:.3g}"
+        )
+    return "\n".join(lines)
