@@ -23,6 +23,7 @@ from rompla.plants.base import Plant, ProcessNoise
 from rompla.plants.cartpole import CartPoleEquations, CartPoleParams, cartpole_plant, cartpole_rate
 from rompla.plants.dmc import DmControlPlant, SuiteGoal, make_suite, suite_score
 from rompla.plants.gymnasium_env import GymnasiumPlant
+from rompla.plants.model_plant import ModelPlant
 from rompla.plants.mountain_car import MountainCarParams, MountainCarPlant
 from rompla.plants.mujoco_plant import MujocoPlant, StateVariable, model_path
 from rompla.tasks.registry import TASKS, make
@@ -49,6 +50,7 @@ __all__ = [
     "KiPLA",
     "KiPLAConfig",
     "LWPRModel",
+    "ModelPlant",
     "ModelStructure",
     "MountainCarParams",
     "MountainCarPlant",

@@ -129,3 +129,9 @@ def test_a_phase2_failure_says_why():
         f"phase 2: {int(result.closed_loop.history[0].success)} of 1 episodes succeeded, "
         "never 2 stable in a row"
     )
+    # stable, but not robust in the model: the noisy episodes imagined there say so
+    learner = result.closed_loop
+    learner.history[0].imagined_success = 0.5
+    assert why(result, None).endswith(
+        "in the model at most 50 % of the noisy episodes did (a stop needs 95 %)"
+    )

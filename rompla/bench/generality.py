@@ -147,11 +147,15 @@ def why(result: LearnResult, eval_success: float | None) -> str:
         )
     if not summary["phase2_success"]:
         episodes = result.closed_loop.history
-        won = sum(e.success for e in episodes)
-        stable = result.closed_loop.config.stable_episodes
-        return (
-            f"phase 2: {won} of {len(episodes)} episodes succeeded, never {stable} stable in a row"
-        )
+        config = result.closed_loop.config
+        won = f"phase 2: {sum(e.success for e in episodes)} of {len(episodes)} episodes succeeded"
+        imagined = [e.imagined_success for e in episodes if e.imagined_success is not None]
+        if imagined:
+            return (
+                f"{won}; in the model at most {100 * max(imagined):.0f} % of the noisy episodes "
+                f"did (a stop needs {100 * config.imagined_success:.0f} %)"
+            )
+        return f"{won}, never {config.stable_episodes} stable in a row"
     if eval_success is not None and eval_success < ROBUST:
         return f"evaluation: {100 * eval_success:.0f} % < {100 * ROBUST:.0f} %"
     return ""

@@ -4,7 +4,7 @@ Per task and seed, learning from scratch (both phases, the derived settings):
 
 - the seconds of interaction with the plant while learning, by phase: every step of phase 1's
   executions and of phase 2's episodes, counted by the learners (``real_interaction_s``);
-- the wall clock of the whole learning run;
+- the wall clock of the whole learning run (the curve's scoring left out);
 - a learning curve: after phase 1 and after every phase-2 episode, a copy of the controller as it
   stands is scored (:func:`rompla.bench.scoring.score`: success at a force noise of a tenth of
   the action half-range, or the suite's return on dm_control) over ``curve_episodes`` episodes.
@@ -50,12 +50,15 @@ def learn_one(task_name: str, seed: int, episodes: int, curve_episodes: int) -> 
     """One row: learn ``task_name`` from scratch with ``seed``, its curve, its final score."""
     plant, task = make(task_name)
     curve: list[dict] = []
+    scoring_s = [0.0]  # the curve's scoring inside learn(), not part of its wall clock
 
     def point(controller: Controller, phase2_s: float, episode: int) -> dict:
+        start = time.perf_counter()
         # A copy is scored, so that scoring changes nothing the learner holds.
         scored = score(
             copy.deepcopy(controller), task_name, episodes=curve_episodes, seed=10_000 + seed
         )
+        scoring_s[0] += time.perf_counter() - start
         return {"phase2_s": phase2_s, "phase2_episode": episode, **scored}
 
     def on_episode(learner: ClosedLoopLearner, summary, record) -> None:
@@ -63,7 +66,7 @@ def learn_one(task_name: str, seed: int, episodes: int, curve_episodes: int) -> 
 
     start = time.perf_counter()
     result = learn(plant, task, seed=seed, on_episode=on_episode)
-    wall = time.perf_counter() - start
+    wall = time.perf_counter() - start - scoring_s[0]
     s = result.summary
     if result.controller is not None:  # the controller as phase 1 left it
         c = result.controller

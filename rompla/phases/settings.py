@@ -10,9 +10,8 @@ Its rules:
   (the pole fell), or once the task's hold has passed (the mountain car's flag).  Ending
   successes earlier, once the goal was held a fifth or a tenth of the horizon, was tried and
   dropped: controllers then passed the stop rule that failed whole episodes.
-- **Phase 2 stops on evidence from the model.** Its stop rule asks for two stable real
-  successes, then judges the controller on twenty noisy episodes in the learned model
-  (``Phase2Config.imagined_episodes``) instead of five real ones.
+- **Phase 2 stops after three stable successes in a row**, not five: with episodes that end
+  once decided, the stop rule's proof was most of phase 2's interaction.
 - **Learning noise.** Phase 2 learns under a force disturbance of a tenth of the largest action
   half-range, in the actuators' units (1 N for the paper's ±10 N cart), on plants that can be
   disturbed (``set_noise``).
@@ -150,13 +149,11 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             max_episodes=EPISODES_PER_INPUT * inputs,
             episode_seconds=task.horizon,
             until_decided=True,
-            # Two stable real successes in a row, then twenty noisy episodes in the learned
-            # model, of which 95 % must succeed: the controller is judged on many episodes at no
-            # cost in interaction.  Two real ones alone can pass by luck with a controller
-            # that then fails under noise; five real ones cost 50 s of balancing.
-            stable_episodes=2,
-            imagined_episodes=20,
-            imagined_success=0.95,
+            # Three stable successes in a row.  Two passed controllers that then held 96-98 %
+            # at 1 N; five spent 50 s of balancing for nothing more.  Twenty
+            # noisy episodes in the learned model on top of two or three (imagined_episodes)
+            # never disagreed with the real ones on the tuning seeds, so they are off.
+            stable_episodes=3,
             # Tracking MSEs that differ by less than half the phase-1 match tolerance, squared,
             # differ by noise: without it, episodes that end at the mountain car's flag (MSEs
             # of 0.002-0.01) never counted as stable.
