@@ -48,16 +48,16 @@ class Phase2Config:
             ``until_decided``): a pole that fell, or a flag reached.  What would follow teaches
             the model little about tracking the reference.
         stable_episodes: learning ends after this many consecutive successful episodes whose
-            tracking MSE is stable (each within ``mse_rtol`` times their mean plus ``mse_atol``
-            of their mean).
+            tracking MSE is stable: each within ``mse_rtol * mean + mse_atol`` of their mean.
         mse_rtol, mse_atol: see ``stable_episodes``; ``mse_atol`` (squared task-metric units)
             keeps differences among MSEs near zero from counting as instability.
         imagined_episodes: with > 0, the stable successes must also be confirmed in the model:
             after them a copy of the controller runs this many episodes in the learned model
             (:class:`~rompla.plants.model_plant.ModelPlant`) under the learning noise, and
-            learning ends only if at least ``imagined_success`` of them succeed.  A controller
-            is then judged on many noisy episodes at no cost in real interaction, so fewer real
-            ones are needed.
+            learning ends only if at least ``imagined_success`` of them succeed: many noisy
+            episodes at no cost in real interaction.  The model judges its own controller, and
+            may be optimistic: on rompla's tuning seeds it never disagreed with the real
+            episodes, so the derived settings leave it off.
         imagined_success: see ``imagined_episodes``.
         learning_noise: force-disturbance std during learning episodes (the plant's units);
             0 learns in the nominal system.
