@@ -50,15 +50,16 @@ def learn_one(task_name: str, seed: int, episodes: int, curve_episodes: int) -> 
     """One row: learn ``task_name`` from scratch with ``seed``, its curve, its final score."""
     plant, task = make(task_name)
     curve: list[dict] = []
-    scoring_s = [0.0]  # the curve's scoring inside learn(), not part of its wall clock
+    scoring_s = 0.0  # the curve's scoring inside learn(), not part of its wall clock
 
     def point(controller: Controller, phase2_s: float, episode: int) -> dict:
+        nonlocal scoring_s
         start = time.perf_counter()
         # A copy is scored, so that scoring changes nothing the learner holds.
         scored = score(
             copy.deepcopy(controller), task_name, episodes=curve_episodes, seed=10_000 + seed
         )
-        scoring_s[0] += time.perf_counter() - start
+        scoring_s += time.perf_counter() - start
         return {"phase2_s": phase2_s, "phase2_episode": episode, **scored}
 
     def on_episode(learner: ClosedLoopLearner, summary, record) -> None:
@@ -66,7 +67,7 @@ def learn_one(task_name: str, seed: int, episodes: int, curve_episodes: int) -> 
 
     start = time.perf_counter()
     result = learn(plant, task, seed=seed, on_episode=on_episode)
-    wall = time.perf_counter() - start - scoring_s[0]
+    wall = time.perf_counter() - start - scoring_s
     s = result.summary
     if result.controller is not None:  # the controller as phase 1 left it
         c = result.controller
