@@ -4,12 +4,14 @@ The public API: plants (:class:`MujocoPlant`, :class:`MountainCarPlant`) behind 
 :class:`Plant` interface, :class:`Task` and the registry :func:`make`; the learner
 :class:`LWPR` and forward models; the planner :class:`BlindRRT`, phase 1 :class:`KiPLA`,
 :func:`smooth`, :class:`GALMPC`; and the whole architecture, :func:`learn` -> a
-:class:`Controller` (:func:`load_controller` reads one back).
+:class:`Controller` that starts from any state (:class:`ReplanConfig`; :func:`load_controller`
+reads one back).
 """
 
 from rompla.control.controller import Controller, load_controller
 from rompla.control.galmpc import GALMPC, GALMPCConfig
 from rompla.control.genetic import GeneticOptimizer
+from rompla.control.replanning import ReplanConfig
 from rompla.control.smoothing import smooth
 from rompla.learning.lwpr import LWPR
 from rompla.learning.model import ForwardModel, LWPRModel, ModelStructure, TrueModel
@@ -58,6 +60,7 @@ __all__ = [
     "Phase2Config",
     "Plant",
     "ProcessNoise",
+    "ReplanConfig",
     "Settings",
     "StateVariable",
     "SuiteGoal",

@@ -227,10 +227,13 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         return make(name, noise=noise, rng=seed)[0]
 
     start_noise = None if args.start_noise == 0 else args.start_noise * controller.task.tolerance
+    task = controller.task
+    if args.start_box:
+        task = task.with_start_box(*parse_start_box(args.start_box, task))
     result = evaluate(
         controller,
         make_plant,
-        controller.task,
+        task,
         episodes=args.episodes,
         seconds=args.seconds,
         start_noise=start_noise,
@@ -241,6 +244,27 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         print(f"{key:<20} {value}")
     _write_json(args.json, result)
     return 0
+
+
+def parse_start_box(items: Sequence[str], task) -> tuple[np.ndarray, np.ndarray]:
+    """``["theta=-3.14:3.14", "x=-1.5:1.5"]`` -> the start box ``(low, high)`` (nx,) of
+    ``task``, its start in the dimensions not named.
+
+    Raises:
+        ValueError: a malformed item or an unknown state name.
+    """
+    low, high = task.start.copy(), task.start.copy()
+    for item in items:
+        name, _, span = item.partition("=")
+        lo, _, hi = span.partition(":")
+        if name not in task.state_names:
+            raise ValueError(f"--start-box: {name!r} is not a state of {task.state_names}")
+        try:
+            i = task.state_names.index(name)
+            low[i], high[i] = float(lo), float(hi)
+        except ValueError:
+            raise ValueError(f"--start-box items look like NAME=LOW:HIGH, got {item!r}") from None
+    return low, high
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
@@ -353,6 +377,18 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             from rompla.viz.plots import plot_learning_curves
 
             plot_learning_curves(result, args.png)
+    elif args.what == "starts":
+        from rompla.bench import starts as bench
+
+        with _executor(args) as executor:
+            result = bench.run(
+                tasks=(args.task,) if args.task else ("cartpole-swingup",),
+                seeds=args.seeds or 3,
+                episodes=args.episodes if args.episodes is not None else 100,
+                executor=executor,
+                rows_path=args.rows,
+                on_row=lambda row: print(bench.format_row(row), file=sys.stderr, flush=True),
+            )
     elif args.what == "closed-loop":
         from rompla.bench import closed_loop as bench
 
@@ -454,6 +490,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.0,
         help="start perturbation std, in units of the goal tolerance",
     )
+    p.add_argument(
+        "--start-box",
+        nargs="+",
+        metavar="NAME=LOW:HIGH",
+        help="start episodes uniformly in this box, by state name (unnamed states as the "
+        "task's start); default the task's own start box, or its start",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="PATH", help="also write the result as JSON")
     p.set_defaults(run=_cmd_eval)
@@ -476,7 +519,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "bench",
         help="benchmarks: plant, lwpr, kipla, planner, closed-loop, generality, controller, "
-        "pipeline",
+        "pipeline, starts",
     )
     p.add_argument(
         "what",
@@ -489,12 +532,14 @@ def build_parser() -> argparse.ArgumentParser:
             "generality",
             "controller",
             "pipeline",
+            "starts",
         ],
     )
     p.add_argument(
         "--task",
-        help="task to measure (plant, kipla, controller, pipeline; default cartpole-swingup; "
-        "controller: it and dmc:cartpole-swingup; pipeline: those and mountain-car)",
+        help="task to measure (plant, kipla, controller, pipeline, starts; default "
+        "cartpole-swingup; controller: it and dmc:cartpole-swingup; pipeline: those and "
+        "mountain-car)",
     )
     p.add_argument(
         "--run",
@@ -509,7 +554,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--no-cold-start", action="store_true", help="controller: skip the compile-time check"
     )
-    p.add_argument("--seeds", type=int, help="seeds (lwpr: 5, kipla: 10, pipeline: 10)")
+    p.add_argument("--seeds", type=int, help="seeds (lwpr: 5, kipla: 10, pipeline: 10, starts: 3)")
     p.add_argument("--max-iterations", type=int, help="kipla: override the iteration budget")
     p.add_argument(
         "--no-plain", action="store_true", help="kipla: the derived model only, not the plain one"
@@ -520,7 +565,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--episodes",
         type=int,
         help="evaluation episodes (closed-loop: per noise level and mode, 100; generality: 50; "
-        "controller: 20, suite episodes 10; pipeline: 100)",
+        "controller: 20, suite episodes 10; pipeline, starts: 100)",
     )
     p.add_argument(
         "--curve-episodes",
@@ -544,8 +589,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--rows",
         metavar="PATH",
-        help="generality, pipeline: append each finished row to this JSON-lines file; given the "
-        "file of an interrupted run, go on where it stopped",
+        help="generality, pipeline, starts: append each finished row to this JSON-lines file; "
+        "given the file of an interrupted run, go on where it stopped",
     )
     p.add_argument("--time-limit", type=float, default=10.0, help="planner: seconds per trial")
     p.add_argument(

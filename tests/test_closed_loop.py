@@ -445,3 +445,54 @@ def test_the_stop_rule_waits_for_the_imagined_episodes():
     assert not learner.solved
     learner.history[-1] = episode(2, 0.75)
     assert learner.solved
+
+
+# -- starts drawn from a box -----------------------------------------------------------------
+def _box_learner(seed, *, model=None, **config):
+    """Phase 2 on the mountain car (default its true model) from starts drawn in a box."""
+    plant, task = rompla.make("mountain-car")
+    boxed = task.with_start_box([-0.9, -0.02], [-0.2, 0.02])
+    settings = derive_settings(plant, boxed)
+    controller = Controller.for_plant(
+        model, plant, boxed, config=settings.phase2.mpc, rng=seed, replan=settings.phase2.replan
+    )
+    config = replace(settings.phase2, replay_passes=0, **config)
+    firsts = []
+
+    def callback(learner, summary, record):
+        firsts.append(record.states[0])
+
+    learner = ClosedLoopLearner(
+        plant, boxed, controller, config=config, rng=seed, callback=callback
+    )
+    return learner, boxed, firsts
+
+
+def test_phase2_practises_from_starts_drawn_in_the_box():
+    # MSEs never "stable": with a start box the stop rule does not ask for it
+    learner, boxed, firsts = _box_learner(0, max_episodes=5, stable_episodes=2, mse_rtol=1e-12)
+    learner.run()
+    assert learner.solved and len(learner.history) == 2
+    assert all(e.success for e in learner.history)
+    starts = np.array(firsts)
+    assert np.all((starts >= boxed.start_low) & (starts <= boxed.start_high))
+    assert not np.allclose(starts[0], starts[1])
+    assert all(e.start_kind in ("reference", "regulate", "plan") for e in learner.history)
+    # the same seed draws the same starts
+    again, _, firsts_again = _box_learner(0, max_episodes=2, stable_episodes=2, mse_rtol=1e-12)
+    again.run()
+    np.testing.assert_array_equal(np.array(firsts_again), starts)
+
+
+def test_a_boxed_phase2_checkpoint_keeps_its_library(tmp_path):
+    model = _mc_reference_controller()[2].model  # a learned model: checkpoints hold one
+    learner, boxed, _ = _box_learner(1, model=model, max_episodes=2, stable_episodes=5)
+    learner.controller.replan = replace(learner.controller.replan, regulate_periods=0)
+    learner.checkpoint_dir = tmp_path
+    learner.run()
+    assert len(learner.controller.library) >= 2  # planned from the drawn starts
+    plant, _ = rompla.make("mountain-car")
+    resumed = ClosedLoopLearner.resume(tmp_path, plant, boxed, config=learner.config)
+    assert len(resumed.controller.library) == len(learner.controller.library)
+    for a, b in zip(resumed.controller.library, learner.controller.library, strict=True):
+        np.testing.assert_array_equal(a.states, b.states)

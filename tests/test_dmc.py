@@ -104,8 +104,8 @@ def test_suite_score_sums_the_suites_reward_over_its_episodes(cartpole) -> None:
     class Push:
         """Pushes right: a controller with no state of its own."""
 
-        def reset(self) -> None:
-            pass
+        def reset(self, state: np.ndarray) -> None:
+            assert state.shape == (4,)
 
         def act(self, state: np.ndarray) -> np.ndarray:
             assert state.shape == (4,)

@@ -282,7 +282,7 @@ class Push:
     def __init__(self, force):
         self.force = force
 
-    def reset(self):
+    def reset(self, state=None):
         pass
 
     def act(self, state):

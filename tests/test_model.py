@@ -9,6 +9,7 @@ from rompla.learning.model import (
     LWPRModel,
     ModelStructure,
     TrueModel,
+    fast_predictions,
     predict_held,
 )
 
@@ -97,6 +98,32 @@ def test_a_compiled_rollout_is_stepping_the_model_bit_for_bit(cartpole, cart_dat
         np.testing.assert_array_equal(std[t], s)
     assert np.all(np.abs(predicted[..., 0]) <= np.pi)
     np.testing.assert_array_equal(model.rollout(starts, sequences), predicted)
+
+
+@pytest.mark.parametrize("structure", [None, STRUCTURED], ids=["paper", "structured"])
+def test_fast_predictions_equal_the_models_to_rounding(cartpole, cart_data, structure):
+    """Oracle: the bit-for-bit rollout; the local-linear form (what re-planning steps with)
+    equals it to 1e-9, widths included, through every entry point a planner uses."""
+    plant, task, states, actions, nxt = cart_data
+    model = LWPRModel.for_task(plant, task, structure=structure)
+    model.update(states[:1500], actions[:1500], nxt[:1500])
+    rng = np.random.default_rng(8)
+    starts = task.sample(rng, 64)
+    sequences = rng.uniform(-10, 10, (12, 64, 1))
+    exact, exact_std = model.rollout(starts, sequences, return_std=True)
+    fast = fast_predictions(model)
+    local, local_std = fast.rollout(starts, sequences, return_std=True)
+    np.testing.assert_allclose(local, exact, rtol=0, atol=1e-9)
+    # a width near zero is a small difference of large terms: its rounding is 1e-9 of those
+    np.testing.assert_allclose(local_std, exact_std, rtol=1e-6, atol=1e-7)
+    held = predict_held(fast, starts, sequences[0], 5)
+    np.testing.assert_allclose(held, model.predict_held(starts, sequences[0], 5), atol=1e-9)
+    one, one_std = fast.predict_next(starts, sequences[0], return_std=True)
+    np.testing.assert_allclose(one, exact[0], atol=1e-9)
+    np.testing.assert_allclose(one_std, exact_std[0], rtol=1e-6, atol=1e-7)
+    assert (fast.state_dim, fast.dt) == (model.state_dim, model.dt)
+    true = TrueModel.cartpole(plant)
+    assert fast_predictions(true) is true  # any other model as it is
 
 
 def test_a_rollout_of_an_untrained_model_stays_put_knowing_nothing(cartpole):

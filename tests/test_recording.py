@@ -85,6 +85,30 @@ def test_split_at_wraps():
     assert len(split_at_wraps(points, np.array([False, False]))) == 1
 
 
+def test_a_replan_is_recorded_with_its_tree_and_reference(tmp_path, mountain_car):
+    """A controller re-planning at a reset, its start logged as phase 2 logs it."""
+    import rompla
+    from rompla.phases.settings import derive_settings
+
+    plant, task = mountain_car
+    settings = derive_settings(plant, task)
+    replan = rompla.ReplanConfig(planner=settings.kipla.planner, regulate_periods=0)
+    controller = rompla.Controller.for_plant(None, plant, task, rng=0, replan=replan)
+    controller.reset(task.start)
+    choice = controller.last_start
+    assert choice.kind == "plan"
+    rrd = tmp_path / "replan.rrd"
+    with RerunLogger("rompla-test", save_path=rrd) as logger:
+        logger.log_replan(3, choice, controller.reference, task=task)
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(rrd).stream().to_chunks():
+        if not chunk.is_static:
+            rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    for part in ("tree", "reference"):
+        assert rows[f"/phase2/replan/projection/position-velocity/{part}"] == 1
+    assert rows["/phase2/replan"] == 1
+
+
 def _protocol_methods() -> dict:
     """The methods of the :class:`Logger` protocol, by name."""
     return {
@@ -114,6 +138,7 @@ def test_loggers_implement_the_protocol(logger_class):
         "log_kipla_iteration",
         "log_reference",
         "log_phase2_episode",
+        "log_replan",
         "close",
     }
     for name, method in methods.items():

@@ -35,7 +35,7 @@ class _OpenLoop:
         self.actions = actions
         self.t = 0
 
-    def reset(self) -> None:
+    def reset(self, state: np.ndarray | None = None) -> None:
         self.t = 0
 
     def act(self, state: np.ndarray) -> np.ndarray:

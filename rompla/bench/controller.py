@@ -49,24 +49,6 @@ class _Stepped:
         return self._model.predict_next(states, actions, return_std=return_std)
 
 
-class _Timed:
-    """A controller whose every ``act`` is timed (wall clock, s)."""
-
-    def __init__(self, controller: Controller) -> None:
-        self.controller = controller
-        self.reference = controller.reference
-        self.step_s: list[float] = []
-
-    def reset(self) -> None:
-        self.controller.reset()
-
-    def act(self, state: np.ndarray) -> np.ndarray:
-        start = time.perf_counter()
-        action = self.controller.act(state)
-        self.step_s.append(time.perf_counter() - start)
-        return action
-
-
 def _controller(run_dir: Path, implementation: str) -> Controller:
     controller = load_controller(run_dir)
     if implementation == "stepped":
@@ -81,7 +63,7 @@ def measure(run_dir: str | os.PathLike, *, episodes: int, seed: int = 0) -> dict
     dt = make(task_name)[0].dt
     row: dict = {"task": task_name, "run": str(run_dir), "dt_ms": 1e3 * dt}
     for implementation in IMPLEMENTATIONS:
-        timed = _Timed(_controller(run_dir, implementation))
+        timed = scoring.TimedController(_controller(run_dir, implementation))
         score = scoring.score(timed, task_name, episodes=episodes, seed=seed)
         steps = np.asarray(timed.step_s)
         median = float(np.median(steps))

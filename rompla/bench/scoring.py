@@ -2,25 +2,62 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from rompla.phases.episodes import evaluate
 from rompla.phases.settings import NOISE_FRACTION_OF_ACTION
 from rompla.plants.base import ProcessNoise
 from rompla.tasks.registry import make
+from rompla.tasks.task import Task
 
-__all__ = ["score"]
+__all__ = ["TimedController", "score"]
 
 
-def score(controller: object, task_name: str, *, episodes: int, seed: int) -> dict:
+class TimedController:
+    """A controller whose every ``act`` is timed (wall clock, s, in ``step_s``); everything
+    else is the controller's own."""
+
+    def __init__(self, controller: object) -> None:
+        self.controller = controller
+        self.step_s: list[float] = []
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.controller, name)
+
+    def reset(self, state: np.ndarray | None = None) -> None:
+        self.controller.reset(state)
+
+    def act(self, state: np.ndarray) -> np.ndarray:
+        start = time.perf_counter()
+        action = self.controller.act(state)
+        self.step_s.append(time.perf_counter() - start)
+        return action
+
+
+def score(
+    controller: object,
+    task_name: str,
+    *,
+    episodes: int,
+    seed: int,
+    task: Task | None = None,
+    details: bool = False,
+) -> dict:
     """``controller``'s success rate over ``episodes`` episodes of the task's horizon under a
     force noise of a tenth of the action half-range (1 N on the paper's cart-pole), or on a
     dm_control task the suite's own mean return.
 
+    Args:
+        task: the task episodes are scored on (default the registry's): e.g. with a start box.
+        details: also return what :func:`~rompla.phases.episodes.evaluate` reports besides.
+
     Returns:
         ``{"success": rate, "noise": std}`` or ``{"suite_return": mean}``.
     """
-    plant, task = make(task_name)
+    plant, registered = make(task_name)
+    task = registered if task is None else task
     if task_name.startswith("dmc:"):
         from rompla.plants.dmc import suite_score
 
@@ -35,4 +72,5 @@ def score(controller: object, task_name: str, *, episodes: int, seed: int) -> di
     result = evaluate(
         controller, make_plant, task, episodes=episodes, seconds=task.horizon, rng=seed
     )
-    return {"success": result["success_rate"], "noise": noise}
+    extra = {k: v for k, v in result.items() if k != "success_rate"} if details else {}
+    return {"success": result["success_rate"], "noise": noise, **extra}

@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from rompla.learning import _local_form
-from rompla.learning._model_kernels import integrate, normalised_input, set_rate, wrapped
+from rompla.learning._model_kernels import local_period, wrapped
 
 
 @njit(cache=True, inline="always")
@@ -67,9 +67,8 @@ def population_costs(state, plans, block_of_step, targets, model, cost, costs, f
 def _population_costs(state, plans, block_of_step, targets, model, cost, costs, first, want_std):
     # Every array out of its tuple once, here: see _local_form.activations.
     inputs, learned, kinematic, dt, periodic, norm_in, norm_out, cap, form = model
-    offsets, centres_t, metric_t, metric, c0, b, mean, Q, F, diag, kern, cutoff = form
     weights, d, K, task_periodic, rail, low, high, rail_penalty = cost
-    w_all, w_act, active, xm = _local_form.workspace(form)
+    ws = _local_form.workspace(form)
     nx = state.size
     xn = np.empty(norm_in.size)
     x = np.empty(nx)
@@ -83,15 +82,10 @@ def _population_costs(state, plans, block_of_step, targets, model, cost, costs, 
         for t in range(block_of_step.size):
             for j in range(nx):
                 x[j] = nxt[j]
-            normalised_input(x, plans[p, block_of_step[t]], inputs, norm_in, xn)
-            _local_form.activations(xn, centres_t, metric_t, metric, diag, kern, cutoff, w_all)
-            for o in range(learned.size):
-                y, conf = _local_form.predict_output(
-                    xn, offsets[o], offsets[o + 1], c0, b, mean, Q, F, cutoff, want_std, w_all,
-                    w_act, active, xm,
-                )  # fmt: skip
-                set_rate(x, o, y, conf, learned, dt, norm_out, nxt, std)
-            integrate(x, kinematic, dt, periodic, cap, want_std, nxt, std)
+            local_period(
+                x, plans[p, block_of_step[t]], inputs, learned, kinematic, dt, periodic,
+                norm_in, norm_out, cap, form, want_std, ws, xn, nxt, std,
+            )  # fmt: skip
             if t == 0:
                 for j in range(nx):
                     first[p, j] = nxt[j]

@@ -242,6 +242,7 @@ class GALMPC:
         last_cost: the best cost found in the last :meth:`act`.
         last_mode: ``"one_step"`` or ``"horizon"``, the mode the last :meth:`act` ran.
         last_prediction: predicted next state under the chosen action, (nx,).
+        last_plan: in horizon mode, the best plan's action for each predicted period, (T, nu).
 
     Raises:
         ValueError: shapes that do not match the model, bad bounds or references.
@@ -274,22 +275,20 @@ class GALMPC:
         advance = cfg.advance_tolerance
         if advance is None:
             advance = float(np.linalg.norm(task.weights * task.tolerance))
-        self.reference = ReferenceTracker(
-            task,
-            reference_times,
-            reference_states,
-            dt=self.dt,
-            horizon_steps=cfg.horizon_steps,
-            weights=weights,
-            search_window=cfg.search_window,
-            advance_tolerance=float(advance),
-            finish_in_goal=cfg.finish_in_goal,
-        )
+        self._tracking = {
+            "dt": self.dt,
+            "horizon_steps": cfg.horizon_steps,
+            "weights": weights,
+            "search_window": cfg.search_window,
+            "advance_tolerance": float(advance),
+            "finish_in_goal": cfg.finish_in_goal,
+        }
+        self.reference = ReferenceTracker(task, reference_times, reference_states, **self._tracking)
         self.cost = TrackingCost(
             task, bounds, weights=weights, d=d, K=cfg.K, rail_penalty=cfg.rail_penalty
         )
         self.rng = as_rng(rng)
-        self.reset()
+        GALMPC.reset(self)  # a subclass's reset may need what its constructor sets up next
 
     @classmethod
     def for_plant(
@@ -302,12 +301,14 @@ class GALMPC:
         *,
         config: GALMPCConfig | None = None,
         rng: np.random.Generator | int | None = None,
+        **options: object,
     ) -> GALMPC:
         """A controller with the plant's bounds.
 
         ``model=None`` plans with the plant's own noise-free dynamics
         (:meth:`TrueModel.of_plant`); no reference means "go for the goal" (a one-point
-        reference at the goal).
+        reference at the goal).  ``options`` are the class's further keyword options (a
+        :class:`~rompla.control.controller.Controller`'s ``replan`` and ``library``).
         """
         if model is None:
             model = TrueModel.of_plant(plant)
@@ -324,6 +325,7 @@ class GALMPC:
             bounds=Bounds.of(plant),
             config=config,
             rng=rng,
+            **options,
         )
 
     @property
@@ -334,14 +336,38 @@ class GALMPC:
     def reference_states(self) -> np.ndarray:
         return self.reference.states
 
+    def track(self, times: np.ndarray, states: np.ndarray, *, index: int = 0) -> GALMPC:
+        """Track another reference (times (K+1,), states (K+1, nx)) from its point ``index``;
+        warm starts are forgotten, as at a :meth:`reset`.
+
+        Raises:
+            ValueError: as for the constructor's reference, or an index outside it.
+        """
+        tracker = ReferenceTracker(self.task, times, states, **self._tracking)
+        self._forget()
+        tracker.reset(index=index)
+        self.reference = tracker
+        self.target_state = tracker.point.copy()
+        return self
+
     # -- episode state ---------------------------------------------------------------------------
-    def reset(self) -> GALMPC:
-        """Start of an episode: reference index back to 0, warm starts forgotten."""
+    def reset(self, state: np.ndarray | None = None) -> GALMPC:
+        """Start of an episode: reference index back to 0, warm starts forgotten.
+
+        ``state``, the episode's first state, is not needed here (a re-planning
+        :class:`~rompla.control.controller.Controller` chooses its reference by it).
+        """
         self.reference.reset()
         self.target_state = self.reference.states[0].copy()
+        self._forget()
+        return self
+
+    def _forget(self) -> None:
+        """Forget what the last steps knew: warm starts, the last action and the budget counts."""
         self.last_cost = np.nan
         self.last_mode: str | None = None
         self.last_prediction: np.ndarray | None = None
+        self.last_plan: np.ndarray | None = None  # horizon mode: the best plan's actions (T, nu)
         self._last_action = 0.5 * (self.bounds.action_low + self.bounds.action_high)
         self._plan: np.ndarray | None = None  # horizon population (P, H, nu)
         self._plan_costs: np.ndarray | None = None
@@ -354,7 +380,6 @@ class GALMPC:
         self.last_generations = 0
         self.budget_cuts = 0  # steps whose generations the budget cut short
         self.late_steps = 0  # steps whose generations took longer than the budget
-        return self
 
     def _generations(self, ga: GeneticConfig) -> Iterator[int]:
         """The generations of one control step: ``ga.max_generations`` of them, fewer when the
@@ -388,7 +413,7 @@ class GALMPC:
             mode = "horizon" if index == self.reference.last else "one_step"
         if mode == "one_step":
             action = self._act_one_step(s, targets[0])
-            self._plan = None  # a later horizon phase starts fresh
+            self._plan = self.last_plan = None  # a later horizon phase starts fresh
         else:
             action = self._act_horizon(s, targets)
         self.last_mode = mode
@@ -492,6 +517,7 @@ class GALMPC:
         result = opt.result
         self.last_cost = result.f_best
         self.last_prediction = None if best_predicted is None else best_predicted.copy()
+        self.last_plan = result.x_best[self._block_of_step()]
         action = result.x_best[0].copy()
         # Warm start of the next step: the last generation, shifted by one control period.
         plans, costs = opt.last_generation

@@ -85,10 +85,12 @@ class ReferenceTracker:
         targets[ahead > times[-1] + eps] = np.asarray(self.task.goal, float)
         self._targets = targets
 
-    def reset(self) -> ReferenceTracker:
-        """Start of an episode: back to the first point."""
-        self.index = 0
-        self.point = self.states[0].copy()
+    def reset(self, *, index: int = 0) -> ReferenceTracker:
+        """Start of an episode: back to the first point (or to point ``index``)."""
+        if not 0 <= index <= self.last:
+            raise ValueError(f"reference index must be in [0, {self.last}], got {index}")
+        self.index = int(index)
+        self.point = self.states[self.index].copy()
         self._selected = False  # no selection yet in this episode
         return self
 

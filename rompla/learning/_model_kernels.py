@@ -12,8 +12,8 @@ A model reaches the kernels as one tuple, ``LWPRModel.compiled()``::
 
 (see :func:`step`), ``prediction`` being LWPR's state ``(subs, n_rfs, flags, cutoff)`` for
 :func:`step`, bit for bit ``predict_next``, or its local-linear form (:mod:`._local_form`) for
-GAL-MPC's cost (:mod:`rompla.control._cost_kernels`), which integrates with the same
-functions.
+:func:`local_period`, equal up to rounding and several times faster: what GAL-MPC's cost
+(:mod:`rompla.control._cost_kernels`) and re-planning (:func:`local_rollout`) step with.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from rompla.learning import _local_form
 from rompla.learning._lwpr_kernels import F_DIAG, F_KERNEL, _predict_row, _q_limit
 
 TWO_PI = 2 * np.pi
@@ -120,6 +121,56 @@ def rollout(states, actions, model, want_std, out, out_std):
             step(x, actions[t, i], model, want_std, ws, nxt, std)
             for j in range(nx):
                 x[j] = nxt[j]
+                out[t, i, j] = nxt[j]
+                if want_std:
+                    out_std[t, i, j] = std[j]
+    return out, out_std
+
+
+@njit(cache=True, inline="always")
+def local_period(
+    x, u, inputs, learned, kinematic, dt, periodic, norm_in, norm_out, cap, form, want_std,
+    ws, xn, nxt, std,
+):  # fmt: skip
+    """:func:`step` with the local-linear form ``form`` (:mod:`._local_form`) and its
+    workspace ``ws``; ``xn`` (n_in,) is scratch.  The model's tuple comes unpacked: a kernel
+    takes every array out of its tuples once, before its loops."""
+    offsets, centres_t, metric_t, metric, c0, b, mean, Q, F, diag, kern, cutoff = form
+    w_all, w_act, active, xm = ws
+    normalised_input(x, u, inputs, norm_in, xn)
+    _local_form.activations(xn, centres_t, metric_t, metric, diag, kern, cutoff, w_all)
+    for o in range(learned.size):
+        y, conf = _local_form.predict_output(
+            xn, offsets[o], offsets[o + 1], c0, b, mean, Q, F, cutoff, want_std, w_all, w_act,
+            active, xm,
+        )  # fmt: skip
+        set_rate(x, o, y, conf, learned, dt, norm_out, nxt, std)
+    integrate(x, kinematic, dt, periodic, cap, want_std, nxt, std)
+
+
+@njit(cache=True)
+def local_rollout(states, actions, model, want_std, out, out_std):
+    """:func:`rollout` through ``model`` with its local-linear form
+    (``LWPRModel.compiled(local=True)``)."""
+    inputs, learned, kinematic, dt, periodic, norm_in, norm_out, cap, form = model
+    T, N, _ = actions.shape
+    nx = states.shape[1]
+    ws = _local_form.workspace(form)
+    xn = np.empty(norm_in.size)
+    x = np.empty(nx)
+    nxt = np.empty(nx)
+    std = np.zeros(nx)
+    for i in range(N):
+        for j in range(nx):
+            nxt[j] = states[i, j]
+        for t in range(T):
+            for j in range(nx):
+                x[j] = nxt[j]
+            local_period(
+                x, actions[t, i], inputs, learned, kinematic, dt, periodic, norm_in, norm_out,
+                cap, form, want_std, ws, xn, nxt, std,
+            )  # fmt: skip
+            for j in range(nx):
                 out[t, i, j] = nxt[j]
                 if want_std:
                     out_std[t, i, j] = std[j]

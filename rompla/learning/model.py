@@ -27,6 +27,7 @@ __all__ = [
     "ModelStructure",
     "TrueModel",
     "check_model_inputs",
+    "fast_predictions",
     "model_size",
     "predict_held",
     "rollout",
@@ -436,7 +437,12 @@ class LWPRModel:
         return (nxt, np.minimum(std, cap)) if return_std else nxt
 
     def rollout(
-        self, states: np.ndarray, actions: np.ndarray, *, return_std: bool = False
+        self,
+        states: np.ndarray,
+        actions: np.ndarray,
+        *,
+        return_std: bool = False,
+        local: bool = False,
     ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """The predicted states after each period of action sequences, in one compiled call.
 
@@ -446,6 +452,8 @@ class LWPRModel:
             states: start states, shape (N, nx).
             actions: the action of each period, shape (T, N, nu).
             return_std: also return the confidence widths of each prediction.
+            local: predict with LWPR's local-linear form (:meth:`compiled`): equal up to
+                rounding, not bit for bit, and several times faster.
 
         Returns:
             Shape (T, N, nx): entry ``t`` is the state after ``t + 1`` periods (and the widths,
@@ -464,7 +472,10 @@ class LWPRModel:
             out = np.broadcast_to(wrap_angles(states, self.periodic), shape).copy()
             return (out, np.broadcast_to(cap, shape).copy()) if return_std else out
         out, std = np.empty(shape), np.empty(shape if return_std else (0, 0, 0))
-        _mk.rollout(states, np.ascontiguousarray(actions), self.compiled(), return_std, out, std)
+        kernel = _mk.local_rollout if local else _mk.rollout
+        kernel(
+            states, np.ascontiguousarray(actions), self.compiled(local=local), return_std, out, std
+        )
         return (out, std) if return_std else out
 
     def compiled(self, *, local: bool = False) -> tuple | None:
@@ -490,10 +501,12 @@ class LWPRModel:
             self.lwpr_._norm_in, self.lwpr_._norm_out, 2 * self.state_scale, prediction,
         )  # fmt: skip
 
-    def predict_held(self, states: np.ndarray, actions: np.ndarray, steps: int) -> np.ndarray:
+    def predict_held(
+        self, states: np.ndarray, actions: np.ndarray, steps: int, *, local: bool = False
+    ) -> np.ndarray:
         """States after each of ``steps`` periods with the actions (N, nu) held, shape
-        (steps, N, nx): one :meth:`rollout`."""
-        return self.rollout(states, _held(actions, int(steps)))
+        (steps, N, nx): one :meth:`rollout` (``local`` as there)."""
+        return self.rollout(states, _held(actions, int(steps)), local=local)
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the model: LWPR's state to ``path`` (``.npz``) and this wrapper's settings to
@@ -549,6 +562,38 @@ class LWPRModel:
             raise ValueError(f"{meta_path} is not an LWPRModel settings file: {err}") from err
         model.lwpr_ = LWPR.load(path)
         return model
+
+
+class _LocalPredictions:
+    """An :class:`LWPRModel` predicting through its local-linear form (see
+    :func:`fast_predictions`); everything else is the model's own."""
+
+    def __init__(self, model: LWPRModel) -> None:
+        self._model = model
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._model, name)
+
+    def predict_next(
+        self, states: np.ndarray, actions: np.ndarray, *, return_std: bool = False
+    ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        out = self.rollout(states, np.asarray(actions, float)[None], return_std=return_std)
+        return (out[0][0], out[1][0]) if return_std else out[0]
+
+    def rollout(
+        self, states: np.ndarray, actions: np.ndarray, *, return_std: bool = False
+    ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        return self._model.rollout(states, actions, return_std=return_std, local=True)
+
+    def predict_held(self, states: np.ndarray, actions: np.ndarray, steps: int) -> np.ndarray:
+        return self._model.predict_held(states, actions, steps, local=True)
+
+
+def fast_predictions(model: ForwardModel) -> ForwardModel:
+    """``model`` for a planner that needs speed more than bit-for-bit predictions: an
+    :class:`LWPRModel` predicts through LWPR's local-linear form (equal up to rounding, several
+    times faster, no Python-side view of LWPR's state per call); any other model as it is."""
+    return _LocalPredictions(model) if isinstance(model, LWPRModel) else model
 
 
 def _plain(value: object) -> object:

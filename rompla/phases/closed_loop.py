@@ -5,6 +5,12 @@ reference that GAL-MPC tracks with the learned forward model; every episode's tr
 model online, so the model learns where the controller goes — near the reference and, after it,
 while balancing at the goal.  Episodes repeat until the controller succeeds (reaches the goal and
 holds it) and its tracking error is low and stable over several episodes.
+
+A task with a start box (:attr:`Task.start_low`, :attr:`Task.start_high`) is practised from starts
+drawn in it: the controller re-plans on its model where its references do not reach
+(:mod:`rompla.control.replanning`), the model learns where those swing-ups go, and the stop
+rule judges successes from the drawn starts (the tracking MSE, which compares episodes of one
+reference, is not asked to be stable then).
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import numpy as np
 
 from rompla.control.controller import Controller
 from rompla.control.galmpc import GALMPCConfig
+from rompla.control.replanning import Reference, ReplanConfig
 from rompla.learning.data import TransitionBuffer, learn_from_run
 from rompla.learning.model import ForwardModel, LWPRModel, model_size
 from rompla.persistence import load_checkpoint, save_checkpoint
@@ -69,6 +76,8 @@ class Phase2Config:
             of the top and swings up once more still ends balanced, but it has not tracked the
             reference; with a lag bound such an episode is a failure and learning goes on.
         mpc: GAL-MPC options.
+        replan: how the controller begins an episode away from its references (None: it
+            always tracks the phase-1 reference from its start).
     """
 
     max_episodes: int = 20
@@ -84,6 +93,7 @@ class Phase2Config:
     smoothing_order: int | None = None
     max_goal_lag: float | None = None
     mpc: GALMPCConfig = field(default_factory=GALMPCConfig)
+    replan: ReplanConfig | None = None
 
     def __post_init__(self) -> None:
         if self.max_episodes < 1 or self.stable_episodes < 1:
@@ -123,6 +133,11 @@ class EpisodeSummary:
     successes_in_a_row: int = 0
     imagined_success: float | None = None
     stop: bool = False
+    # how the episode began (a StartChoice's kind, None without re-planning) and the wall
+    # clock the controller spent on it before the first step
+    start_kind: str | None = None
+    start_s: float = 0.0
+    replans: int = 0  # re-plans during the episode, after tracking diverged
 
 
 EpisodeCallback = Callable[["ClosedLoopLearner", EpisodeSummary, EpisodeRecord], None]
@@ -189,6 +204,8 @@ class ClosedLoopLearner:
         recent = self.history[-k:]
         if len(recent) < k or not all(e.success for e in recent):
             return False
+        if self.task.has_start_box:
+            return True
         mse = np.array([e.tracking_mse for e in recent])
         bound = self.config.mse_rtol * mse.mean() + self.config.mse_atol
         return bool(np.all(np.abs(mse - mse.mean()) <= bound))
@@ -208,6 +225,7 @@ class ClosedLoopLearner:
                 dream,
                 self.task,
                 seconds=self.config.episode_seconds,
+                start=self.task.draw_start(self.rng),
                 until_decided=self.config.until_decided,
             )
             wins += record.success
@@ -222,14 +240,16 @@ class ClosedLoopLearner:
     def episode(self) -> EpisodeSummary:
         """One closed-loop episode, then the model learns its transitions."""
         noise_seed = int(self.rng.integers(2**31))
+        first = self.task.draw_start(self.rng)
         with _learning_noise(self.plant, self.config.learning_noise):
-            self.plant.reset(self.task.start, seed=noise_seed)
+            self.plant.reset(first, seed=noise_seed)
             start = time.perf_counter()
             record = run_episode(
                 self.controller,
                 self.plant,
                 self.task,
                 seconds=self.config.episode_seconds,
+                start=first,
                 until_decided=self.config.until_decided,
             )
             control_s = time.perf_counter() - start
@@ -242,6 +262,8 @@ class ClosedLoopLearner:
             replay_passes=self.config.replay_passes,
             rng=self.rng,
         )
+        choice = getattr(self.controller, "last_start", None)
+        choice_s = 0.0 if choice is None else choice.plan_s
         lag = self.config.max_goal_lag
         on_time = lag is None or record.goal_time <= self.controller.reference_times[-1] + lag
         summary = EpisodeSummary(
@@ -254,8 +276,11 @@ class ClosedLoopLearner:
             steps=len(record.actions),
             real_interaction_s=self.real_interaction_s + len(record.actions) * self.plant.dt,
             wall_s=time.perf_counter() - start,
-            act_ms=1e3 * control_s / max(len(record.actions), 1),
+            act_ms=1e3 * (control_s - choice_s) / max(len(record.actions), 1),
             model_rfs=model_size(self.model),
+            start_kind=None if choice is None else choice.kind,
+            start_s=choice_s,
+            replans=len(getattr(self.controller, "episode_replans", ())),
         )
         self.history.append(summary)
         previous = self.history[-2].successes_in_a_row if len(self.history) > 1 else 0
@@ -287,11 +312,7 @@ class ClosedLoopLearner:
             task=self.task.name,
             step=len(self.history),
             model=self.model,
-            arrays={
-                "reference_times": self.controller.reference_times,
-                "reference_states": self.controller.reference_states,
-                **self.data.arrays(),
-            },
+            arrays={**_library_arrays(self.controller.library), **self.data.arrays()},
             rng=self.rng,
             payload={
                 "history": [asdict(e) for e in self.history],
@@ -320,14 +341,17 @@ class ClosedLoopLearner:
             raise ValueError(f"the phase-2 checkpoint in {directory} holds no model")
         rng = np.random.default_rng()
         rng.bit_generator.state = saved.payload["controller_rng"]
+        first, *library = _library_of(saved.arrays)
         controller = Controller.for_plant(
             saved.model,
             plant,
             task,
-            saved.arrays["reference_times"],
-            saved.arrays["reference_states"],
+            first.times,
+            first.states,
             config=config.mpc,
             rng=rng,
+            replan=config.replan,
+            library=library,
         )
         learner = cls(
             plant,
@@ -342,6 +366,23 @@ class ClosedLoopLearner:
         learner.history = [EpisodeSummary(**e) for e in saved.payload["history"]]
         learner.data = TransitionBuffer.from_arrays(saved.arrays)
         return learner
+
+
+def _library_arrays(library: list[Reference]) -> dict[str, np.ndarray]:
+    """The references as a checkpoint's arrays: the first as ``reference_times/_states``."""
+    out = {"reference_times": library[0].times, "reference_states": library[0].states}
+    for i, ref in enumerate(library[1:]):
+        out[f"library_times_{i}"], out[f"library_states_{i}"] = ref.times, ref.states
+    return out
+
+
+def _library_of(arrays: dict[str, np.ndarray]) -> list[Reference]:
+    """Inverse of :func:`_library_arrays`."""
+    library = [Reference(arrays["reference_times"], arrays["reference_states"])]
+    while f"library_times_{len(library) - 1}" in arrays:
+        i = len(library) - 1
+        library.append(Reference(arrays[f"library_times_{i}"], arrays[f"library_states_{i}"]))
+    return library
 
 
 @contextmanager

@@ -59,7 +59,8 @@ def run_episode(
     start: np.ndarray | None = None,
     until_decided: bool = False,
 ) -> EpisodeRecord:
-    """Run ``controller`` (``reset()``, ``act(state)``) on ``plant`` from ``start``.
+    """Run ``controller`` (``reset(state)`` with the first state, ``act(state)``) on ``plant``
+    from ``start``.
 
     Args:
         controller: e.g. a :class:`~rompla.control.controller.Controller`; the index and
@@ -86,7 +87,7 @@ def run_episode(
     decisive = _decisive_steps(task, plant.dt)
     state = plant.reset(task.start if start is None else start)
     if hasattr(controller, "reset"):
-        controller.reset()
+        controller.reset(state)
     reference = getattr(controller, "reference", None)
     no_point = np.full(task.state_dim, np.nan)
     states, actions, ref_idx, ref_states = [state], [], [], []
@@ -160,21 +161,26 @@ def evaluate(
         controller: the controller (its model is not updated).
         make_plant: ``seed -> plant`` with the noise to evaluate under.
         task: the task; an episode succeeds when it reaches the goal region and then holds the
-            pole (``run_episode``'s definition) without touching the rail.
+            pole (``run_episode``'s definition) without touching the rail.  Episodes start in
+            its start box when it has one (:meth:`Task.draw_start`), else in its start.
         episodes: how many.
         seconds: episode length.
         start_noise: std of a Gaussian perturbation of the start state (nx,), or None.
-        rng: seeds the plants and the start perturbations.
+        rng: seeds the plants and the starts.
 
     Returns:
-        ``success_rate``, ``episodes``, ``mean_tracking_mse``, ``reached_goal_rate`` and
-        ``mean_act_ms``.
+        ``success_rate``, ``episodes``, ``mean_tracking_mse``, ``reached_goal_rate``,
+        ``mean_act_ms`` (the control steps alone), and for a controller that chooses how to
+        begin (:attr:`Controller.last_start`): ``start_kinds`` (how many episodes began each
+        way), ``start_s_median`` and ``start_s_max`` (its wall clock before the first step),
+        ``success_by_kind``, and ``replans`` (re-plans during episodes, after tracking
+        diverged).
     """
     rng = as_rng(rng)
-    results, act_s, steps = [], 0.0, 0
+    results, act_s, steps, choices = [], 0.0, 0, []
     for _ in range(episodes):
         plant = make_plant(int(rng.integers(2**31)))
-        start = task.start.copy()
+        start = task.draw_start(rng)
         if start_noise is not None:
             start = wrap_angles(
                 start + rng.normal(0.0, 1.0, start.shape) * start_noise, plant.periodic
@@ -183,13 +189,29 @@ def evaluate(
         t0 = time.perf_counter()
         record = run_episode(controller, plant, task, seconds=seconds, start=start)
         act_s += time.perf_counter() - t0
+        choice = getattr(controller, "last_start", None)
+        if getattr(controller, "replan", None) is not None and choice is not None:
+            choices.append((choice.kind, choice.plan_s, len(controller.episode_replans)))
+            act_s -= choice.plan_s
         steps += len(record.actions)
         results.append(record)
     mse = [r.tracking_mse for r in results if np.isfinite(r.tracking_mse)]
-    return {
+    out = {
         "episodes": episodes,
         "success_rate": float(np.mean([r.success for r in results])),
         "reached_goal_rate": float(np.mean([r.reached_goal for r in results])),
         "mean_tracking_mse": float(np.mean(mse)) if mse else float("nan"),
         "mean_act_ms": 1e3 * act_s / max(steps, 1),
     }
+    if choices:
+        kinds = [kind for kind, _, _ in choices]
+        start_s = np.array([s for _, s, _ in choices])
+        out["replans"] = sum(n for _, _, n in choices)
+        out["start_kinds"] = {k: kinds.count(k) for k in sorted(set(kinds))}
+        out["start_s_median"] = float(np.median(start_s))
+        out["start_s_max"] = float(np.max(start_s))
+        out["success_by_kind"] = {
+            k: float(np.mean([r.success for r, c in zip(results, kinds, strict=True) if c == k]))
+            for k in out["start_kinds"]
+        }
+    return out

@@ -271,6 +271,9 @@ def learn(
 
     def callback(learner: ClosedLoopLearner, episode: EpisodeSummary, record) -> None:
         logger.log_phase2_episode(episode, record, task=task)
+        if episode.start_kind in ("regulate", "plan", "no_plan"):
+            choice, tracked = learner.controller.last_start, learner.controller.reference
+            logger.log_replan(episode.episode, choice, tracked, task=task)
         if bar is not None:
             bar.update(1)
             bar.set_postfix(mse=f"{episode.tracking_mse:.4f}", ok=episode.success)
@@ -296,8 +299,9 @@ def learn(
         reference = make_reference(times, execution.states, task, order=phase2.smoothing_order)
         logger.log_reference(times, execution.states, reference, task=task)
         controller = Controller.for_plant(
-            kipla.model, plant, task, times, reference, config=phase2.mpc, rng=seed
-        )
+            kipla.model, plant, task, times, reference, config=phase2.mpc, rng=seed,
+            replan=phase2.replan,
+        )  # fmt: skip
         learner = ClosedLoopLearner(
             plant,
             task,

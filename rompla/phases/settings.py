@@ -23,6 +23,10 @@ Its rules:
   its size (100 held actions per horizon; 4 states and 1 action).  A node budget proportional to
   the state dimension as well was tried and dropped: the mountain car (2 states, but swing-ups
   of dozens of holds) then needed 8 iterations instead of 3 and its phase 2 did not converge.
+- **Starting anywhere.** A controller reset away from its references regulates to the goal when
+  GAL-MPC alone gets there in the learned model within twice its horizon, else plans a new
+  reference on the model with phase 1's planner (three fresh trees at most); a start fits a
+  reference within the phase-1 match tolerance, and tracking has diverged at three times it.
 - **Everything else is in normalised units**: LWPR's ``init_D`` in sampling half-widths, the
   match tolerance and GAL-MPC's costs in the task's weighted metric, so one value serves all.
 
@@ -42,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from rompla.control.galmpc import GALMPCConfig
+from rompla.control.replanning import ReplanConfig
 from rompla.learning.model import ModelStructure
 from rompla.learning.structure import derive_structure
 from rompla.phases.closed_loop import Phase2Config
@@ -64,6 +69,7 @@ NODES_PER_HOLD = 40
 ITERATIONS_PER_INPUT = 30
 EPISODES_PER_INPUT = 5
 MATCH_TOLERANCE = 0.15
+REPLAN_ATTEMPTS = 3
 
 
 @dataclass(frozen=True)
@@ -106,6 +112,12 @@ class Settings:
         _check_fields(Phase2Config, phase2, "settings.phase2")
         if "mpc" in phase2:
             phase2["mpc"] = _mpc(phase2["mpc"])
+        if isinstance(phase2.get("replan"), dict):
+            replan = dict(phase2["replan"])
+            if "planner" in replan:
+                where = "settings.phase2.replan.planner"
+                replan["planner"] = _build(BlindRRTConfig, replan["planner"], where)
+            phase2["replan"] = _build(ReplanConfig, replan, "settings.phase2.replan")
         structure = data.get("structure")
         return cls(
             lwpr=dict(data.get("lwpr", {})),
@@ -123,6 +135,16 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
     holds_per_horizon = max(1, round(task.horizon / (steps * plant.dt)))
     inputs = plant.state_dim + plant.action_dim
     action_half_range = float(np.max(np.asarray(plant.action_high) - plant.action_low) / 2)
+    # Goal-biased selection aims at a random point of the goal box, not its centre, and 16
+    # expansions share each model call (see `rompla bench planner`).
+    planner = BlindRRTConfig(
+        n_candidates=10,
+        hold_steps=steps,
+        max_nodes=NODES_PER_HOLD * holds_per_horizon,
+        goal_bias=0.2,
+        goal_region=True,
+        batch_size=16,
+    )
     return Settings(
         lwpr={"init_D": 5.0, "init_alpha": 50.0, "w_gen": 0.2, "diag_only": True},
         kipla=KiPLAConfig(
@@ -133,16 +155,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             # where the model has data, so it is the likeliest to execute as planned.
             plans_per_iteration=5,
             plan_selection="confident",
-            # Goal-biased selection aims at a random point of the goal box, not its centre,
-            # and 16 expansions share each model call (see `rompla bench planner`).
-            planner=BlindRRTConfig(
-                n_candidates=10,
-                hold_steps=steps,
-                max_nodes=NODES_PER_HOLD * holds_per_horizon,
-                goal_bias=0.2,
-                goal_region=True,
-                batch_size=16,
-            ),
+            planner=planner,
         ),
         structure=derive_structure(plant, task),
         phase2=Phase2Config(
@@ -164,6 +177,18 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             else 0.0,
             replay_passes=2,
             mpc=GALMPCConfig(mode="horizon", K=0.0, block_steps=steps),
+            # A start fits a reference as closely as an execution must match its plan in
+            # phase 1.  The advance tolerance (the goal box's weighted size) was tried: on the
+            # mountain car, whose goal box spans every velocity, it let a standing car "fit"
+            # a reference point moving at full speed.
+            # Tracking diverged when the state is three match tolerances off its reference
+            # point: successful episodes of the main job's controller stayed within 0.24.
+            replan=ReplanConfig(
+                planner=planner,
+                attempts=REPLAN_ATTEMPTS,
+                fit_tolerance=MATCH_TOLERANCE,
+                diverge_tolerance=3 * MATCH_TOLERANCE,
+            ),
         ),
     )
 

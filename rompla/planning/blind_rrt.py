@@ -23,7 +23,7 @@ from rompla.plants.base import Bounds, Plant
 from rompla.tasks.task import Task
 from rompla.utils import as_rng, check_finite, wrap_angles
 
-__all__ = ["BlindRRT", "BlindRRTConfig", "PlanResult", "PlannerProgress", "Tree"]
+__all__ = ["BlindRRT", "BlindRRTConfig", "Growth", "PlanResult", "PlannerProgress", "Tree"]
 
 
 @dataclass(frozen=True)
@@ -253,30 +253,43 @@ class BlindRRT:
             ValueError: ``start`` has the wrong shape, is not finite, or is not valid.
         """
         t0 = time.perf_counter()
-        start = self.check_start(self.task.start if start is None else start)
-        search = _Search(self, start)
+        growth = self.growth(self.task.start if start is None else start)
         cfg = self.config
         deadline = None if cfg.max_time_s is None else t0 + cfg.max_time_s
-        iterations = 0
         next_report = cfg.callback_every
-        while search.goal_node is None and search.n < cfg.max_nodes:
+        while not growth.done:
             if deadline is not None and time.perf_counter() >= deadline:
                 break
-            n_expand = min(cfg.batch_size, cfg.max_nodes - search.n)
-            search.expand(n_expand)
-            iterations += n_expand
-            if callback is not None and iterations >= next_report:
-                next_report = (iterations // cfg.callback_every + 1) * cfg.callback_every
-                progress = PlannerProgress(search.n, search.best(), time.perf_counter() - t0)
-                callback(iterations, progress)
-        return search.result(iterations, time.perf_counter() - t0)
+            growth.grow()
+            if callback is not None and growth.iterations >= next_report:
+                next_report = (growth.iterations // cfg.callback_every + 1) * cfg.callback_every
+                progress = PlannerProgress(growth.n, growth.best(), time.perf_counter() - t0)
+                callback(growth.iterations, progress)
+        return growth.result()
+
+    def growth(self, start: np.ndarray) -> Growth:
+        """A tree from ``start`` (nx,) to grow step by step (:meth:`Growth.grow`), for a caller
+        that spreads planning over its own time slices; :meth:`plan` grows one to the end.
+
+        Raises:
+            ValueError: as :meth:`plan`.
+        """
+        return Growth(self, self.check_start(start))
 
 
-class _Search:
-    """The growing tree of one ``plan`` call, in preallocated arrays."""
+class Growth:
+    """A Blind-RRT tree being grown (:meth:`BlindRRT.growth`), in preallocated arrays.
+
+    Attributes:
+        n: tree size.
+        iterations: expansions attempted so far.
+        done: a branch entered the goal region, or the node budget is spent.
+    """
 
     def __init__(self, planner: BlindRRT, start: np.ndarray) -> None:
         self.planner = planner
+        self.iterations = 0
+        self._t0 = time.perf_counter()
         model, task, cfg = planner.model, planner.task, planner.config
         nx, nu = model.state_dim, model.action_dim
         self.max_hold = max(cfg.holds)
@@ -318,6 +331,22 @@ class _Search:
             self.edge_states[sl, : edges.shape[1]][kept] = edges[kept]
         self.n += m
         self.index.add(states)
+
+    @property
+    def done(self) -> bool:
+        return self.goal_node is not None or self.n >= self.planner.config.max_nodes
+
+    def grow(self, until: float | None = None) -> Growth:
+        """One batch of expansions; with ``until`` (a ``time.perf_counter()`` instant), batches
+        until then or until :attr:`done`."""
+        cfg = self.planner.config
+        while not self.done:
+            n_expand = min(cfg.batch_size, cfg.max_nodes - self.n)
+            self.expand(n_expand)
+            self.iterations += n_expand
+            if until is None or time.perf_counter() >= until:
+                break
+        return self
 
     def best(self) -> float:
         """Task distance to the goal of the node nearest it (scored only when asked: the
@@ -390,8 +419,10 @@ class _Search:
             np.swapaxes(traj[:, chosen], 0, 1),
         )
 
-    def result(self, iterations: int, wall_s: float) -> PlanResult:
+    def result(self) -> PlanResult:
+        """The path to the goal (or to the node nearest it) and the tree as grown so far."""
         planner = self.planner
+        iterations, wall_s = self.iterations, time.perf_counter() - self._t0
         task, n = planner.task, self.n
         tree = Tree(
             states=self.states[:n].copy(),

@@ -225,7 +225,7 @@ def suite_score(controller, plant: DmControlPlant, *, episodes: int = 10, seed: 
     for i in range(episodes):
         env = load_environment(plant.domain, plant.task_name, seed=seed + i)
         step = env.reset()
-        controller.reset()
+        controller.reset(wrap_angles(plant.state_of(env.physics), plant.periodic))
         total, n = 0.0, 0
         while not step.last():
             action = controller.act(wrap_angles(plant.state_of(env.physics), plant.periodic))

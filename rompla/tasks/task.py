@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -59,6 +59,10 @@ class Task:
         hold: what must hold after the goal is reached; default the angles (the periodic
             dimensions: a pole must stay up) within 1.5 times their tolerance to the episode's
             end, and nothing for a task without angles.  Its names must be state names.
+        start_low, start_high: the box episodes start in, uniformly (shape (nx,), both or
+            neither; ``low == high`` in a dimension fixes it); None: every episode starts in
+            :attr:`start`.  Phase 1 plans from :attr:`start` either way; the controller must
+            serve the whole box (:meth:`draw_start`).
     """
 
     name: str
@@ -72,6 +76,8 @@ class Task:
     periodic: np.ndarray = field(default=None)  # type: ignore[assignment]
     horizon: float = 10.0
     hold: Hold | None = None
+    start_low: np.ndarray | None = None
+    start_high: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.state_names)
@@ -97,6 +103,36 @@ class Task:
         if unknown:
             raise ValueError(f"Task.hold names {unknown} are not state names {self.state_names}")
         object.__setattr__(self, "hold", hold)
+        self._check_start_box(n)
+
+    def _check_start_box(self, n: int) -> None:
+        if (self.start_low is None) != (self.start_high is None):
+            raise ValueError("Task.start_low and Task.start_high are given together or not at all")
+        if self.start_low is None:
+            return
+        for attr in ("start_low", "start_high"):
+            object.__setattr__(self, attr, _vector(getattr(self, attr), n, f"Task.{attr}"))
+        if np.any(self.start_low > self.start_high):
+            raise ValueError(
+                f"Task.start_low {self.start_low.tolist()} must not exceed Task.start_high "
+                f"{self.start_high.tolist()} in any dimension"
+            )
+
+    @property
+    def has_start_box(self) -> bool:
+        """Whether episodes start in a box of states rather than in :attr:`start`."""
+        return self.start_low is not None
+
+    def draw_start(self, rng: np.random.Generator | int | None) -> np.ndarray:
+        """An episode's start (nx,): uniform in the start box, angles wrapped; without a box,
+        :attr:`start` (no draw is made)."""
+        if not self.has_start_box:
+            return self.start.copy()
+        return wrap_angles(as_rng(rng).uniform(self.start_low, self.start_high), self.periodic)
+
+    def with_start_box(self, low: np.ndarray, high: np.ndarray) -> Task:
+        """This task with episodes starting uniformly in ``[low, high]`` (nx,)."""
+        return replace(self, start_low=low, start_high=high)
 
     @property
     def state_dim(self) -> int:
@@ -138,6 +174,8 @@ class Task:
         out: dict[str, object] = {"name": self.name, "state_names": list(self.state_names)}
         out.update({attr: getattr(self, attr).tolist() for attr in _ARRAY_FIELDS})
         out["horizon"] = self.horizon
+        if self.has_start_box:
+            out["start_low"], out["start_high"] = self.start_low.tolist(), self.start_high.tolist()
         out["hold"] = {
             "names": list(self.hold.names),
             **{k: getattr(self.hold, k) for k in ("scale", "seconds")},
@@ -159,6 +197,8 @@ class Task:
                 state_names=tuple(data["state_names"]),
                 horizon=data["horizon"],
                 hold=None if hold is None else Hold(**hold),
+                start_low=data.get("start_low"),
+                start_high=data.get("start_high"),
                 **arrays,
             )
         except (KeyError, TypeError) as err:

@@ -10,6 +10,7 @@ A task file names its vectors by state (or lists them in the plant's state order
     sample_low = {theta = -3.14159, theta_dot = -10.0, x_dot = -5.0, x = -2.4}
     sample_high = {theta = 3.14159, theta_dot = 10.0, x_dot = 5.0, x = 2.4}
     # weights = {...}                     # optional: 2 / (sample_high - sample_low)
+    # start_low = {...}, start_high = {...}   # optional: episodes start uniformly in this box
     [hold]                                # optional: the angles, 1.5 x tolerance, to the end
     names = ["theta"]
     seconds = 3.0
@@ -37,7 +38,8 @@ else:  # pragma: no cover
 __all__ = ["load_task"]
 
 _VECTORS = ("start", "goal", "tolerance", "sample_low", "sample_high")
-_KNOWN = {"name", "horizon", "weights", "hold", "settings", *_VECTORS}
+_START_BOX = ("start_low", "start_high")
+_KNOWN = {"name", "horizon", "weights", "hold", "settings", *_VECTORS, *_START_BOX}
 
 
 def load_task(path: str | os.PathLike, plant: object) -> tuple[Task, dict | None]:
@@ -68,6 +70,11 @@ def load_task(path: str | os.PathLike, plant: object) -> tuple[Task, dict | None
         weights = 2.0 / np.where(span > 0, span, np.nan)
     else:
         weights = _vector(weights, names, f"{path}: weights")
+    box = {
+        field: _vector(data[field], names, f"{path}: {field}")
+        for field in _START_BOX
+        if field in data
+    }
     hold = data.get("hold")
     try:
         task = Task(
@@ -78,6 +85,7 @@ def load_task(path: str | os.PathLike, plant: object) -> tuple[Task, dict | None
             horizon=float(data["horizon"]),
             hold=None if hold is None else Hold(**hold),
             **vectors,
+            **box,
         )
     except (TypeError, ValueError) as err:
         raise ValueError(f"{path}: {err}") from err

@@ -50,6 +50,11 @@ class Logger(Protocol):
     def log_phase2_episode(self, episode: object, record: object, *, task: object) -> None:
         """One phase-2 episode: its summary (tracking MSE, Fig. 15) and its record."""
 
+    def log_replan(self, episode: int, choice: object, reference: object, *, task: object) -> None:
+        """How phase-2 episode ``episode`` began away from the references: its
+        :class:`~rompla.control.replanning.StartChoice` (with the planner's tree) and the
+        reference it tracks (``.states`` (K+1, nx))."""
+
     def close(self) -> None:
         """Flush and close the recording."""
 
@@ -70,6 +75,9 @@ class NullLogger:
         pass
 
     def log_phase2_episode(self, *args: object, **kwargs: object) -> None:
+        pass
+
+    def log_replan(self, *args: object, **kwargs: object) -> None:
         pass
 
     def close(self) -> None:

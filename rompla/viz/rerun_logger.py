@@ -163,24 +163,26 @@ class RerunLogger:
         """The tree, planned (yellow) and executed (red) trajectories, projected on the state
         pairs, and the error curves, on the ``iteration`` timeline."""
         names = list(task.state_names)
-        pairs = self._pairs(names)
         if not self._blueprint_sent:
-            self._send_blueprint(names, pairs)
+            self._send_blueprint(names, self._pairs(names))
         self.rec.set_time(_ITERATION, sequence=int(record.iteration))
-        tree = plan.tree
+        paths = {"plan": (plan.states, _PLAN_COLOR), "executed": (execution.states, _EXEC_COLOR)}
+        self._log_projections("phase1/projection", plan.tree, paths, task=task)
+        self._log_errors(record)
+
+    def _log_projections(self, root: str, tree: object, paths: dict, *, task: object) -> None:
+        """A tree and named paths (``name -> (states (T, nx), colour)``), projected on the
+        state pairs under ``root``."""
+        names = list(task.state_names)
         edges = [tree.edge(i) for i in range(1, len(tree))]
-        for i, j in pairs:
-            base = f"phase1/projection/{names[i]}-{names[j]}"
+        for i, j in self._pairs(names):
+            base = f"{root}/{names[i]}-{names[j]}"
             periodic = np.asarray(task.periodic)[[i, j]]
             strips = [s for e in edges for s in split_at_wraps(e[:, [i, j]], periodic)]
             self.rec.log(f"{base}/tree", rr.LineStrips2D(strips, radii=0.005, colors=_TREE_COLOR))
-            for name, states, color in (
-                ("plan", plan.states, _PLAN_COLOR),
-                ("executed", execution.states, _EXEC_COLOR),
-            ):
+            for name, (states, color) in paths.items():
                 pieces = split_at_wraps(np.asarray(states)[:, [i, j]], periodic)
                 self.rec.log(f"{base}/{name}", rr.LineStrips2D(pieces, radii=0.02, colors=color))
-        self._log_errors(record)
 
     def _log_errors(self, record: object) -> None:
         self.rec.log("phase1/errors/final_error", rr.Scalars(record.final_error))
@@ -225,6 +227,21 @@ class RerunLogger:
             )
         self.rec.log("phase2/act_ms", rr.Scalars(episode.act_ms))
         self.rec.log("model/receptive_fields", rr.Scalars(episode.model_rfs))
+
+    def log_replan(self, episode: int, choice: object, reference: object, *, task: object) -> None:
+        """A phase-2 episode's new start: the tree planned from it and the smoothed reference
+        tracked (yellow), projected on the state pairs, on ``episode``, and a text entry."""
+        self.rec.set_time("episode", sequence=int(episode))
+        if choice.plan is not None:
+            paths = {"reference": (reference.states, _PLAN_COLOR)}
+            self._log_projections("phase2/replan/projection", choice.plan.tree, paths, task=task)
+        self.rec.log(
+            "phase2/replan",
+            rr.TextLog(
+                f"episode {episode} began by {choice.kind} from {np.round(reference.states[0], 2)}"
+                f" in {choice.plan_s:.2f} s"
+            ),
+        )
 
     def close(self) -> None:
         """Flush everything to the file or viewer."""

@@ -1,0 +1,276 @@
+"""Starting anywhere: start boxes, the controller's choice at a reset, re-planning, regulation."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import rompla
+from rompla.control.controller import Controller
+from rompla.control.replanning import ReplanConfig, nearest_reference
+from rompla.learning.model import TrueModel
+from rompla.phases.settings import derive_settings, load_settings
+
+
+def _true_controller(plant, task, *, seed=0, replan=None, regulate=True):
+    """GAL-MPC on the true model, tracking a true-model plan from the task's start; without
+    ``regulate`` it regulates only inside the goal region (else, on the true model, GAL-MPC
+    alone goes for the goal from most starts, and nothing is planned)."""
+    settings = derive_settings(plant, task)
+    replan = replan or settings.phase2.replan
+    if not regulate:
+        replan = replace(replan, regulate_periods=0)
+    # the cart-pole's equations compiled: GAL-MPC steps them far faster than MuJoCo's rollout
+    model = TrueModel.cartpole(plant) if "theta" in plant.state_names else None
+    # the first reference planned, not regulated to: a plan's first reference
+    controller = Controller.for_plant(
+        model, plant, task, config=settings.phase2.mpc, rng=seed,
+        replan=replace(replan, regulate_periods=0),
+    )  # fmt: skip
+    controller.reset(task.start)
+    assert controller.last_start.kind == "plan", controller.last_start
+    first = controller.library[-1]
+    return Controller.for_plant(
+        controller.model, plant, task, first.times, first.states,
+        config=settings.phase2.mpc, rng=seed, replan=replan,
+    )  # fmt: skip
+
+
+# -- start boxes ---------------------------------------------------------------------------
+def test_starts_are_drawn_in_the_box_reproducibly(cartpole) -> None:
+    _, task = cartpole
+    low = np.array([-np.pi, -1.0, -0.5, -1.5])
+    high = np.array([np.pi, 1.0, 0.5, 1.5])
+    low[2] = high[2] = 0.25  # a fixed dimension
+    boxed = task.with_start_box(low, high)
+    draws = np.array([boxed.draw_start(7) for _ in range(3)])
+    assert np.array_equal(draws[0], draws[1])  # a seed is one start
+    rng = np.random.default_rng(3)
+    many = np.array([boxed.draw_start(rng) for _ in range(500)])
+    assert np.all((many >= low) & (many <= high))
+    assert np.all(many[:, 2] == 0.25)
+    assert np.ptp(many[:, 0]) > 0.9 * 2 * np.pi  # it fills the box
+    assert not task.has_start_box
+    gen = np.random.default_rng(0)
+    state = gen.bit_generator.state
+    assert np.array_equal(task.draw_start(gen), task.start)
+    assert gen.bit_generator.state == state  # without a box no draw is made
+    assert rompla.Task.from_dict(boxed.to_dict()).to_dict() == boxed.to_dict()
+
+
+def test_a_bad_start_box_is_refused(cartpole) -> None:
+    _, task = cartpole
+    with pytest.raises(ValueError, match="given together"):
+        replace(task, start_low=task.start)
+    with pytest.raises(ValueError, match="must not exceed"):
+        task.with_start_box(task.start + 1, task.start)
+    with pytest.raises(ValueError, match="finite"):
+        task.with_start_box(task.start * np.nan, task.start)
+
+
+def test_a_task_file_carries_a_start_box(tmp_path, cartpole) -> None:
+    from rompla.tasks.task_file import load_task
+
+    plant, task = cartpole
+    names = plant.state_names
+
+    def table(values):
+        return "{" + ", ".join(f"{n} = {v}" for n, v in zip(names, values, strict=True)) + "}"
+
+    lines = [f"{f} = {table(getattr(task, f))}" for f in ("start", "goal", "tolerance")]
+    lines += [f"{f} = {table(getattr(task, f))}" for f in ("sample_low", "sample_high")]
+    lines += ["horizon = 10.0", f"start_low = {table(task.sample_low / 2)}"]
+    path = tmp_path / "t.toml"
+    path.write_text("\n".join(lines))
+    with pytest.raises(ValueError, match="given together"):
+        load_task(path, plant)
+    path.write_text("\n".join([*lines, f"start_high = {table(task.sample_high / 2)}"]))
+    loaded, _ = load_task(path, plant)
+    assert np.array_equal(loaded.start_low, task.sample_low / 2)
+    assert np.array_equal(loaded.start_high, task.sample_high / 2)
+
+
+# -- the choice at a reset -----------------------------------------------------------------
+def test_a_start_on_a_reference_tracks_it_without_planning(mountain_car) -> None:
+    plant, task = mountain_car
+    controller = _true_controller(plant, task)
+    first = controller.library[0]
+    near = first.states[len(first.states) // 2] + 0.2 * controller.fit_tolerance / task.weights
+    controller.reset(near)
+    choice = controller.last_start
+    assert (choice.kind, choice.reference) == ("reference", 0)
+    assert choice.distance <= controller.fit_tolerance
+    nearest = np.argmin(np.linalg.norm(task.difference(first.states, near) * task.weights, axis=1))
+    assert choice.index == nearest  # from its nearest point
+    assert controller.reference.index == choice.index
+    assert len(controller.library) == 1
+    # the learned start tracks the first reference from its first point, as without replan
+    controller.reset(task.start)
+    assert (controller.last_start.kind, controller.reference.index) == ("reference", 0)
+
+
+def test_a_reset_far_from_the_references_plans_one_that_reaches_the_goal(mountain_car) -> None:
+    plant, task = mountain_car
+    controller = _true_controller(plant, task, regulate=False)
+    start = np.array([0.3, -0.04])  # coasting back down, away from the goal
+    _, _, distance = nearest_reference(controller.library, start, task, task.weights)
+    assert distance > controller.fit_tolerance  # the precondition of a re-plan
+    record = rompla.run_episode(
+        controller, plant, task, seconds=task.horizon, start=start, until_decided=True
+    )
+    choice = controller.last_start
+    assert choice.kind == "plan" and choice.plan.reached_goal and choice.plan_s > 0
+    assert np.allclose(controller.library[-1].states[0], start)  # smoothing keeps the start
+    assert record.success
+    # the planned reference is kept: the same start now reuses it
+    controller.reset(start)
+    assert controller.last_start.kind == "reference"
+    assert controller.last_start.reference == len(controller.library) - 1 == 1
+
+
+def test_regulation_holds_the_goal_without_a_reference(cartpole) -> None:
+    plant, task = cartpole
+    controller = _true_controller(plant, task)
+    inside = task.goal + 0.5 * task.tolerance * np.array([1.0, -1.0, 1.0, -1.0])
+    near = task.goal + np.array([0.05, 0.0, 0.0, -0.5])  # outside the box, off the reference
+    assert not task.is_goal(near)
+    assert nearest_reference(controller.library, near, task, task.weights)[2] > 2 * 0.15
+    for start in (inside, near):
+        record = rompla.run_episode(controller, plant, task, seconds=3.0, start=start)
+        assert controller.last_start.kind == "regulate"
+        assert controller.reference.last == 0  # the goal alone
+        assert record.success
+    assert len(controller.library) == 1
+
+
+def test_regulation_can_be_limited_to_the_goal_region(cartpole) -> None:
+    plant, task = cartpole
+    replan = replace(derive_settings(plant, task).phase2.replan, regulate_periods=0)
+    controller = _true_controller(plant, task, replan=replan)
+    outside = task.goal + np.array([0.05, 0.0, 0.0, -0.5])
+    controller.replan = replace(replan, planner=replace(replan.planner, max_nodes=50))
+    controller.reset(outside)
+    assert controller.last_start.kind in ("plan", "no_plan")
+
+
+def test_a_failed_plan_is_tracked_but_not_kept(cartpole) -> None:
+    plant, task = cartpole
+    replan = derive_settings(plant, task).phase2.replan
+    controller = _true_controller(plant, task, regulate=False)
+    controller.replan = replace(
+        controller.replan, attempts=2, planner=replace(replan.planner, max_nodes=3)
+    )
+    start = np.array([1.0, 0.0, 0.0, -1.0])
+    controller.reset(start)
+    choice = controller.last_start
+    assert choice.kind == "no_plan" and not choice.plan.reached_goal
+    assert len(controller.library) == 1
+    assert np.allclose(controller.reference.states[0], start)
+    assert np.isfinite(controller.act(start)).all()
+
+
+def test_without_replan_every_reset_tracks_the_first_reference(mountain_car) -> None:
+    plant, task = mountain_car
+    controller = _true_controller(plant, task)
+    controller.replan = None
+    controller.reset(np.array([0.3, -0.04]))
+    assert controller.last_start is None
+    assert controller.reference.index == 0 and len(controller.library) == 1
+    assert np.array_equal(controller.reference.states, controller.library[0].states)
+
+
+def test_the_library_is_saved_and_read_back(tmp_path, mountain_car) -> None:
+    from rompla.learning.model import LWPRModel
+
+    plant, task = mountain_car
+    rng = np.random.default_rng(0)
+    states = task.sample(rng, 800)
+    actions = rng.uniform(-1, 1, (800, 1))
+    model = LWPRModel.for_task(plant, task, init_D=25.0)
+    model.update(states, actions, plant.transition(states, actions))
+    true = _true_controller(plant, task, regulate=False)
+    true.reset(np.array([0.3, -0.04]))
+    first, second = true.library
+    settings = derive_settings(plant, task)
+    controller = Controller.for_plant(
+        model, plant, task, first.times, first.states, config=settings.phase2.mpc, rng=1,
+        replan=true.replan, library=[second],
+    )  # fmt: skip
+    controller.save(tmp_path / "c")
+    loaded = Controller.load(tmp_path / "c")
+    assert loaded.replan == controller.replan
+    assert len(loaded.library) == 2
+    for a, b in zip(loaded.library, controller.library, strict=True):
+        assert np.array_equal(a.states, b.states) and np.array_equal(a.times, b.times)
+    start = second.states[3]
+    for c in (controller, loaded):
+        c.reset(start)
+        assert (c.last_start.kind, c.last_start.reference) == ("reference", 1)
+    assert np.array_equal(controller.act(start), loaded.act(start))
+
+
+def test_the_replan_settings_are_read_from_a_file(tmp_path, cartpole) -> None:
+    plant, task = cartpole
+    path = tmp_path / "s.toml"
+    path.write_text("[phase2.replan]\nattempts = 5\nplanner = {max_nodes = 300}\n")
+    settings = load_settings(path, base=derive_settings(plant, task))
+    assert settings.phase2.replan.attempts == 5
+    assert settings.phase2.replan.planner.max_nodes == 300
+    assert settings.phase2.replan.planner.batch_size == 16  # the rest from the base
+    path.write_text("[phase2.replan]\nattempt = 5\n")
+    with pytest.raises(ValueError, match="attempt"):
+        load_settings(path, base=derive_settings(plant, task))
+    with pytest.raises(ValueError, match="attempts"):
+        ReplanConfig(attempts=0)
+
+
+def test_the_reference_a_true_model_plans_is_tracked_on_the_plant(cartpole) -> None:
+    """The whole chain on the cart-pole, noise included: a random start, a plan on the true
+    model, the smoothed path tracked to the goal and held."""
+    plant, task = cartpole
+    controller = _true_controller(plant, task, regulate=False)
+    start = np.array([2.34, -1.56, 0.45, 0.55])
+    plant.set_noise(rompla.ProcessNoise(force_std=1.0))
+    plant.reset(start, seed=0)
+    record = rompla.run_episode(controller, plant, task, seconds=8.0, start=start)
+    assert controller.last_start.kind == "plan"
+    assert record.success
+
+
+def test_true_model_plans_are_reproducible(mountain_car) -> None:
+    plant, task = mountain_car
+    a, b = (_true_controller(plant, task, seed=3, regulate=False) for _ in range(2))
+    for c in (a, b):
+        c.reset(np.array([0.3, -0.04]))
+    assert np.array_equal(a.library[-1].states, b.library[-1].states)
+    assert isinstance(a.model, TrueModel)
+
+
+def test_a_diverged_episode_replans_ahead_and_reaches_the_goal(cartpole) -> None:
+    """The state is knocked far off the reference mid-episode: the controller commits to its
+    horizon plan's next actions, plans from where they lead, and tracks the new reference."""
+    plant, task = cartpole
+    controller = _true_controller(plant, task, regulate=False)
+    controller.replan = replace(controller.replan, diverge_tolerance=0.45)
+    state = plant.reset(task.start)
+    controller.reset(state)
+    assert controller.last_start.kind == "reference"
+    for _ in range(40):
+        state, _ = plant.step(controller.act(state))
+    assert not controller.episode_replans and controller._ahead is None
+    state = plant.reset(np.array([-np.pi, 0.0, 0.0, -1.0]))  # knocked down, left of centre
+    action = controller.act(state)  # tracks on, sees the divergence
+    committed = controller.last_plan.copy()  # the whole horizon plan: 50 periods
+    np.testing.assert_array_equal(action, committed[0])
+    states = [state]
+    for t in range(1, 400):
+        state, valid = plant.step(action)
+        assert valid
+        states.append(state)
+        action = controller.act(state)
+        if t < len(committed):  # the lead: the committed actions, open loop
+            np.testing.assert_array_equal(action, committed[t])
+    assert len(controller.episode_replans) == 1 and controller.episode_replans[0].reached_goal
+    assert len(controller.library) == 2  # the new reference, kept
+    tail = np.array(states[-50:])
+    assert np.all(task.is_goal(tail[-1:])) and np.all(task.holds(tail))
