@@ -401,3 +401,41 @@ def test_planner_bench_runs_without_ompl_and_formats():
     rates = bench.expansion_rates(sizes=(300,), measure=300)
     assert rates["expansions_per_s"][300] > 0
     assert "expansions/s" in bench.format_table(rates)
+
+
+def test_a_growing_tree_keeps_its_time_slices_and_equals_plan():
+    """A tree grown slice by slice is the tree ``plan`` grows (same seed); a slice starts no
+    batch that would not fit before its end by the longest batch so far (a slow model)."""
+    import time
+
+    plant, task = rompla.make("mountain-car")
+    true = TrueModel.of_plant(plant)
+    config = BlindRRTConfig(hold_steps=4, max_nodes=3000, batch_size=4, goal_bias=0.2)
+    planned = BlindRRT.for_plant(true, plant, task, config=config, rng=5).plan()
+    growth = BlindRRT.for_plant(true, plant, task, config=config, rng=5).growth(task.start)
+    while not growth.done:
+        growth.grow()
+    assert planned.reached_goal
+    np.testing.assert_array_equal(growth.result().states, planned.states)
+
+    class Slow:
+        def __init__(self, model):
+            self.model = model
+            self.state_dim, self.action_dim, self.dt = 2, 1, 1.0
+            self.periodic = model.periodic
+
+        def predict_held(self, states, actions, steps):
+            time.sleep(0.005)
+            return self.model.predict_held(states, actions, steps)
+
+    growth = BlindRRT.for_plant(Slow(true), plant, task, config=config, rng=5).growth(task.start)
+    growth.grow(until=time.perf_counter() - 1.0)  # no time: no batch
+    assert growth.iterations == 0
+    growth.grow()  # one batch, >= 5 ms
+    assert growth.iterations == 4
+    start = time.perf_counter()
+    growth.grow(until=start + 0.05)
+    assert 4 < growth.iterations <= 4 + 4 * 10  # at most 10 batches of >= 5 ms in 50 ms
+    # the last batch began at least the longest batch before the end: it ends by then plus
+    # whatever it took beyond the longest before it
+    assert time.perf_counter() <= start + 0.05 + growth._longest

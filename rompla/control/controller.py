@@ -22,7 +22,6 @@ from rompla.control.replanning import (
     StartChoice,
     nearest_reference,
     plan_reference,
-    reference_of,
 )
 from rompla.learning.model import ForwardModel, LWPRModel, fast_predictions, rollout
 from rompla.persistence import write_json
@@ -185,7 +184,7 @@ class Controller(GALMPC):
         if ahead.actions:
             budget = self.replan.step_budget_s
             until = start + (0.75 * self.dt if budget is None else budget)
-            if not ahead.growth.done and time.perf_counter() < until:
+            if not ahead.growth.done:
                 ahead.growth.grow(until=until)
             return ahead.actions.pop(0).copy()
         self._ahead = None
@@ -194,7 +193,10 @@ class Controller(GALMPC):
         weights = self._tracking["weights"]
         on_time = np.linalg.norm(self.task.difference(state, ahead.root) * weights)
         if result.reached_goal and on_time <= self.fit_tolerance:
-            self.library.append(reference_of(result, self.task, order=self.replan.smoothing_order))
+            # The path as planned: the model's own noise-free prediction.  Smoothing it (tens
+            # of ms for 150 points) would take longer than a control period.
+            times = result.dt * np.arange(len(result.states))
+            self.library.append(Reference(times, self.task.difference(result.states, 0.0)))
             _, index, _ = nearest_reference(self.library[-1:], state, self.task, weights)
             self._use(len(self.library) - 1, index)
             return super().act(state)

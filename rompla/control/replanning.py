@@ -21,9 +21,10 @@ During an episode, when the state has diverged from the selected reference point
 the next ``lead_periods`` actions of its current horizon plan (open loop, as phase 1 executes;
 default the whole plan, 1 s on the cart-pole: a re-plan takes a median of about half that),
 grows a tree from the state the model predicts at their end in what each control period leaves
-of ``step_budget_s``, and at the end of the lead tracks the new reference if the tree reached
-the goal and the state is where the model said (within ``fit_tolerance`` of the tree's root);
-else it regulates to the goal.
+of ``step_budget_s``, and at the end of the lead tracks the path found (unsmoothed: smoothing
+takes longer than a period) if the tree reached the goal and the state is where the model said
+(within ``fit_tolerance`` of the tree's root); else it regulates to the goal and plans ahead
+again while ``max_replans`` allow.
 """
 
 from __future__ import annotations
@@ -46,7 +47,6 @@ __all__ = [
     "StartChoice",
     "nearest_reference",
     "plan_reference",
-    "reference_of",
 ]
 
 KINDS = ("reference", "regulate", "plan", "no_plan")
@@ -203,10 +203,6 @@ def plan_reference(
         result = BlindRRT(fast, task, bounds=bounds, config=options, rng=rng).plan(start)
         if result.reached_goal or (deadline is not None and time.perf_counter() >= deadline):
             break
-    return reference_of(result, task, order=config.smoothing_order), result
-
-
-def reference_of(result: PlanResult, task: Task, *, order: int | None = None) -> Reference:
-    """A planned path smoothed as phase 2 smooths phase 1's (``order``: the paper's rule)."""
     times = result.dt * np.arange(len(result.states))
-    return Reference(times, make_reference(times, result.states, task, order=order))
+    states = make_reference(times, result.states, task, order=config.smoothing_order)
+    return Reference(times, states), result

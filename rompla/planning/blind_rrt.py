@@ -290,6 +290,7 @@ class Growth:
         self.planner = planner
         self.iterations = 0
         self._t0 = time.perf_counter()
+        self._longest = 0.0  # the longest batch of expansions so far, s
         model, task, cfg = planner.model, planner.task, planner.config
         nx, nu = model.state_dim, model.action_dim
         self.max_hold = max(cfg.holds)
@@ -338,13 +339,18 @@ class Growth:
 
     def grow(self, until: float | None = None) -> Growth:
         """One batch of expansions; with ``until`` (a ``time.perf_counter()`` instant), batches
-        until then or until :attr:`done`."""
+        while the next fits before it by the longest batch so far (anytime: none if the time
+        is already short), or until :attr:`done`."""
         cfg = self.planner.config
         while not self.done:
+            start = time.perf_counter()
+            if until is not None and start + self._longest > until:
+                break
             n_expand = min(cfg.batch_size, cfg.max_nodes - self.n)
             self.expand(n_expand)
             self.iterations += n_expand
-            if until is None or time.perf_counter() >= until:
+            self._longest = max(self._longest, time.perf_counter() - start)
+            if until is None:
                 break
         return self
 
