@@ -1,5 +1,8 @@
 """Forward models: the LWPR wrapper and the true-model stand-ins."""
 
+import copy
+import pickle
+
 import numpy as np
 import pytest
 
@@ -122,6 +125,9 @@ def test_fast_predictions_equal_the_models_to_rounding(cartpole, cart_data, stru
     np.testing.assert_allclose(one, exact[0], atol=1e-9)
     np.testing.assert_allclose(one_std, exact_std[0], rtol=1e-6, atol=1e-7)
     assert (fast.state_dim, fast.dt) == (model.state_dim, model.dt)
+    twin = copy.deepcopy(fast)  # a controller copied mid-re-plan holds one
+    np.testing.assert_array_equal(twin.rollout(starts, sequences), local)
+    assert pickle.loads(pickle.dumps(fast)).state_dim == 4
     true = TrueModel.cartpole(plant)
     assert fast_predictions(true) is true  # any other model as it is
 

@@ -1,5 +1,6 @@
 """Starting anywhere: start boxes, the controller's choice at a reset, re-planning, regulation."""
 
+import copy
 from dataclasses import replace
 
 import numpy as np
@@ -251,7 +252,8 @@ def test_a_diverged_episode_replans_ahead_and_reaches_the_goal(cartpole) -> None
     horizon plan's next actions, plans from where they lead, and tracks the new reference."""
     plant, task = cartpole
     controller = _true_controller(plant, task, regulate=False)
-    controller.replan = replace(controller.replan, diverge_tolerance=0.45)
+    # a step budget that holds the whole tree: what is grown, and so the test, is not timing's
+    controller.replan = replace(controller.replan, diverge_tolerance=0.45, step_budget_s=60.0)
     state = plant.reset(task.start)
     controller.reset(state)
     assert controller.last_start.kind == "reference"
@@ -262,6 +264,8 @@ def test_a_diverged_episode_replans_ahead_and_reaches_the_goal(cartpole) -> None
     action = controller.act(state)  # tracks on, sees the divergence
     committed = controller.last_plan.copy()  # the whole horizon plan: 50 periods
     np.testing.assert_array_equal(action, committed[0])
+    twin = copy.deepcopy(controller)  # a copy mid-re-plan (a bench's learning curve makes one)
+    np.testing.assert_array_equal(twin.act(state), committed[1])
     states = [state]
     for t in range(1, 400):
         state, valid = plant.step(action)

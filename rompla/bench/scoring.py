@@ -24,6 +24,8 @@ class TimedController:
         self.step_s: list[float] = []
 
     def __getattr__(self, name: str) -> object:
+        if name.startswith("__") or name == "controller":  # copy and pickle probe a
+            raise AttributeError(name)  # half-built object (no controller yet) for these
         return getattr(self.controller, name)
 
     def reset(self, state: np.ndarray | None = None) -> None:

@@ -572,6 +572,8 @@ class _LocalPredictions:
         self._model = model
 
     def __getattr__(self, name: str) -> object:
+        if name.startswith("_"):  # copy and pickle probe a half-built object (no _model yet)
+            raise AttributeError(name)
         return getattr(self._model, name)
 
     def predict_next(
