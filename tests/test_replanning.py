@@ -252,8 +252,7 @@ def test_a_diverged_episode_replans_ahead_and_reaches_the_goal(cartpole) -> None
     horizon plan's next actions, plans from where they lead, and tracks the new reference."""
     plant, task = cartpole
     controller = _true_controller(plant, task, regulate=False)
-    # a step budget that holds the whole tree: what is grown, and so the test, is not timing's
-    controller.replan = replace(controller.replan, diverge_tolerance=0.45, step_budget_s=60.0)
+    controller.replan = replace(controller.replan, diverge_tolerance=0.45, lead_batches=5)
     state = plant.reset(task.start)
     controller.reset(state)
     assert controller.last_start.kind == "reference"

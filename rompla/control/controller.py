@@ -183,9 +183,11 @@ class Controller(GALMPC):
         ahead = self._ahead
         if ahead.actions:
             budget = self.replan.step_budget_s
-            until = start + (0.75 * self.dt if budget is None else budget)
-            if not ahead.growth.done:
-                ahead.growth.grow(until=until)
+            if budget is not None:
+                ahead.growth.grow(until=start + budget)
+            else:
+                for _ in range(self.replan.lead_batches):
+                    ahead.growth.grow()
             return ahead.actions.pop(0).copy()
         self._ahead = None
         result = ahead.growth.result()

@@ -20,8 +20,9 @@ During an episode, when the state has diverged from the selected reference point
 ``diverge_tolerance``, the controller re-plans *ahead* without missing its period: it commits to
 the next ``lead_periods`` actions of its current horizon plan (open loop, as phase 1 executes;
 default the whole plan, 1 s on the cart-pole: a re-plan takes a median of about half that),
-grows a tree from the state the model predicts at their end in what each control period leaves
-of ``step_budget_s``, and at the end of the lead tracks the path found (unsmoothed: smoothing
+grows a tree from the state the model predicts at their end, ``lead_batches`` batches of
+expansions per control period (or, with ``step_budget_s``, in what each period leaves of that
+wall clock), and at the end of the lead tracks the path found (unsmoothed: smoothing
 takes longer than a period) if the tree reached the goal and the state is where the model said
 (within ``fit_tolerance`` of the tree's root); else it regulates to the goal and plans ahead
 again while ``max_replans`` allow.
@@ -71,8 +72,11 @@ class ReplanConfig:
             mode only.
         lead_periods: control periods between the divergence and the new reference's start
             (None: the controller's whole horizon plan).
-        step_budget_s: wall clock a control step may take with its share of planning, s
-            (None: three quarters of the control period).
+        lead_batches: batches of expansions (``planner.batch_size`` each) grown per control
+            period of the lead: a fixed share, so that the same seed gives the same run on any
+            machine (3 x 16 nodes take about 10 ms with LWPR's fast predictions here).
+        step_budget_s: instead of ``lead_batches``, the wall clock a control step of the lead
+            may take, s: anytime slices for a real robot, which then depend on the machine.
         max_replans: re-plans during one episode at most.
     """
 
@@ -84,6 +88,7 @@ class ReplanConfig:
     smoothing_order: int | None = None
     diverge_tolerance: float | None = None
     lead_periods: int | None = None
+    lead_batches: int = 3
     step_budget_s: float | None = None
     max_replans: int = 3
 
@@ -98,7 +103,7 @@ class ReplanConfig:
             raise ValueError(f"ReplanConfig.max_time_s must be > 0 or None, got {self.max_time_s}")
         if self.fit_tolerance is not None and not self.fit_tolerance >= 0:
             raise ValueError(f"ReplanConfig.fit_tolerance must be >= 0, got {self.fit_tolerance}")
-        for name in ("lead_periods", "max_replans"):
+        for name in ("lead_periods", "max_replans", "lead_batches"):
             value = getattr(self, name)
             if value is not None and (int(value) != value or value < 1):
                 raise ValueError(f"ReplanConfig.{name} must be an integer >= 1, got {value!r}")
