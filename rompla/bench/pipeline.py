@@ -25,12 +25,12 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from rompla.bench.rows import RowsFile
+from rompla.bench.rows import RowsFile, run_rows
 from rompla.bench.scoring import score
 from rompla.control.controller import Controller
 from rompla.phases.closed_loop import ClosedLoopLearner
 from rompla.phases.pipeline import learn
-from rompla.sweeps.executor import Executor, JobError, or_local, run_jobs
+from rompla.sweeps.executor import Executor
 from rompla.tasks.registry import make
 
 __all__ = ["DMC_SEEDS", "TASKS", "format_table", "learn_one", "run", "summarise"]
@@ -134,27 +134,15 @@ def run(
         raise ValueError("seeds, episodes and curve_episodes must be >= 1")
     header = {"bench": "pipeline", "episodes": episodes, "curve_episodes": curve_episodes}
     rows_file = RowsFile(rows_path, header, key=lambda row: (row["task"], row["seed"]))
-    rows: dict[tuple[str, int], dict] = {}
-
-    def accept(key: tuple[str, int], row: dict | JobError) -> None:
-        if isinstance(row, JobError):  # reported, not recorded: a rerun tries it again
-            row = {"task": key[0], "seed": key[1], "learned": False, "error": str(row)}
-        else:
-            rows_file.append(row)
-        rows[key] = row
-        if on_row is not None:
-            on_row(row)
-
     keys = [(t, s) for t in tasks for s in seeds_of(t, seeds)]
-    for key in keys:
-        if key in rows_file.done:
-            rows[key] = rows_file.done[key]
-            if on_row is not None:
-                on_row(rows[key])
-    jobs = [(k, job, (*k, episodes, curve_episodes)) for k in keys if k not in rows]
-    with or_local(executor) as executor:
-        run_jobs(executor, jobs, on_done=accept)
-    ordered = [rows[k] for k in keys]
+
+    def failed(key: tuple[str, int], err: object) -> dict:
+        return {"task": key[0], "seed": key[1], "learned": False, "error": str(err)}
+
+    ordered = run_rows(
+        rows_file, keys, job, lambda key: (*key, episodes, curve_episodes), executor=executor,
+        on_row=on_row, failed=failed,
+    )  # fmt: skip
     return {**header, "rows": ordered, "summary": summarise(ordered)}
 
 

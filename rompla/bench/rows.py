@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Sequence
 from pathlib import Path
 
-__all__ = ["RowsFile"]
+from rompla.sweeps.executor import Executor, JobError, or_local, run_jobs
+
+__all__ = ["RowsFile", "run_rows"]
 
 
 class RowsFile:
@@ -43,3 +45,39 @@ class RowsFile:
         if self.path is not None:
             with self.path.open("a") as f:
                 f.write(json.dumps(row) + "\n")
+
+
+def run_rows(
+    rows_file: RowsFile,
+    keys: Sequence[tuple],
+    job: Callable[..., dict],
+    args: Callable[[tuple], tuple],
+    *,
+    executor: Executor | None,
+    on_row: Callable[[dict], None] | None,
+    failed: Callable[[tuple, JobError], dict],
+) -> list[dict]:
+    """The rows of ``keys``, in order: a finished one from ``rows_file``, else ``job(*args(key))``
+    on ``executor`` (default: a local process per core), appended to the file as it comes.  A
+    job that raised gives ``failed(key, error)``, reported (``on_row``) but not recorded, so
+    that a rerun tries it again."""
+    rows: dict[tuple, dict] = {}
+
+    def accept(key: tuple, row: dict | JobError) -> None:
+        if isinstance(row, JobError):
+            row = failed(key, row)
+        else:
+            rows_file.append(row)
+        rows[key] = row
+        if on_row is not None:
+            on_row(row)
+
+    for key in keys:
+        if key in rows_file.done:
+            rows[key] = rows_file.done[key]
+            if on_row is not None:
+                on_row(rows[key])
+    jobs = [(k, job, args(k)) for k in keys if k not in rows]
+    with or_local(executor) as executor:
+        run_jobs(executor, jobs, on_done=accept)
+    return [rows[k] for k in keys]

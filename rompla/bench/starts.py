@@ -29,10 +29,10 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from rompla.bench.pipeline import seeds_of
-from rompla.bench.rows import RowsFile
+from rompla.bench.rows import RowsFile, run_rows
 from rompla.bench.scoring import TimedController, score
 from rompla.phases.pipeline import learn
-from rompla.sweeps.executor import Executor, JobError, or_local, run_jobs
+from rompla.sweeps.executor import Executor
 from rompla.tasks.registry import make
 from rompla.tasks.task import Task
 
@@ -125,32 +125,17 @@ def run(
         raise ValueError("seeds and episodes must be >= 1")
     header = {"bench": "starts", "episodes": episodes}
     rows_file = RowsFile(rows_path, header, key=lambda r: (r["task"], r["seed"], r["mode"]))
-    rows: dict[tuple, dict] = {}
-
-    def accept(key: tuple, row: dict | JobError) -> None:
-        if isinstance(row, JobError):
-            row = {"task": key[0], "seed": key[1], "mode": key[2], "error": str(row)}
-        else:
-            rows_file.append(row)
-        rows[key] = row
-        if on_row is not None:
-            on_row(row)
-
     keys = [
         (t, s, m)
         for t in tasks
         for s in seeds_of(t, seeds)
         for m in (("suite",) if t.startswith("dmc:") else MODES)
     ]
-    for key in keys:
-        if key in rows_file.done:
-            rows[key] = rows_file.done[key]
-            if on_row is not None:
-                on_row(rows[key])
-    jobs = [(k, job, (*k, episodes)) for k in keys if k not in rows]
-    with or_local(executor) as executor:
-        run_jobs(executor, jobs, on_done=accept)
-    return {**header, "rows": [rows[k] for k in keys]}
+    rows = run_rows(
+        rows_file, keys, job, lambda key: (*key, episodes), executor=executor, on_row=on_row,
+        failed=lambda key, err: {"task": key[0], "seed": key[1], "mode": key[2], "error": str(err)},
+    )  # fmt: skip
+    return {**header, "rows": rows}
 
 
 def format_row(r: dict) -> str:
