@@ -22,10 +22,11 @@ from rompla.control.replanning import (
     StartChoice,
     nearest_reference,
     plan_reference,
+    replanner,
 )
-from rompla.learning.model import ForwardModel, LWPRModel, fast_predictions, rollout
+from rompla.learning.model import ForwardModel, LWPRModel, rollout
 from rompla.persistence import write_json
-from rompla.planning.blind_rrt import BlindRRT, Growth, PlanResult
+from rompla.planning.blind_rrt import Growth, PlanResult
 from rompla.plants.base import Bounds
 from rompla.tasks.task import Task
 from rompla.utils import check_finite
@@ -125,8 +126,10 @@ class Controller(GALMPC):
         )
         if distance <= self.fit_tolerance:
             choice = StartChoice("reference", reference, index, distance)
+            self._use(reference, index)
         elif self._regulates(s):
             choice = StartChoice("regulate", -1, 0, distance)
+            self._use(-1, 0)
         else:
             planned, result = plan_reference(
                 self.model, self.task, self.bounds, s, self.replan, self.rng
@@ -134,12 +137,11 @@ class Controller(GALMPC):
             if result.reached_goal:
                 self.library.append(planned)
                 choice = StartChoice("plan", len(self.library) - 1, 0, distance, plan=result)
-            else:
+                self._use(choice.reference, 0)
+            else:  # tracked, not kept
                 choice = StartChoice("no_plan", -2, 0, distance, plan=result)
-            self.track(planned.times, planned.states)
-            self._tracked = choice.reference
-        if choice.kind != "plan" and choice.kind != "no_plan":
-            self._use(choice.reference, choice.index)
+                self.track(planned.times, planned.states)
+                self._tracked = -2
         choice.plan_s = time.perf_counter() - t0
         self.last_start = choice
         return self
@@ -169,10 +171,7 @@ class Controller(GALMPC):
         root = rollout(self.model, state[None], actions[:, None])[-1, 0]
         if not (np.all(np.isfinite(root)) and self.bounds.contains(root)):
             return
-        planner = BlindRRT(
-            fast_predictions(self.model), self.task, bounds=self.bounds,
-            config=self.replan.planner, rng=self.rng,
-        )  # fmt: skip
+        planner = replanner(self.model, self.task, self.bounds, self.replan.planner, self.rng)
         self._ahead = _Ahead(planner.growth(root), list(actions[1:]), root)
 
     def _act_ahead(self, state: np.ndarray) -> np.ndarray:

@@ -48,6 +48,7 @@ __all__ = [
     "StartChoice",
     "nearest_reference",
     "plan_reference",
+    "replanner",
 ]
 
 KINDS = ("reference", "regulate", "plan", "no_plan")
@@ -179,6 +180,18 @@ def nearest_reference(
     return best
 
 
+def replanner(
+    model: ForwardModel,
+    task: Task,
+    bounds: Bounds,
+    config: BlindRRTConfig,
+    rng: np.random.Generator,
+) -> BlindRRT:
+    """The planner a controller re-plans with: Blind-RRT on ``model``'s fast predictions
+    (:func:`~rompla.learning.model.fast_predictions`)."""
+    return BlindRRT(fast_predictions(model), task, bounds=bounds, config=config, rng=rng)
+
+
 def plan_reference(
     model: ForwardModel,
     task: Task,
@@ -187,8 +200,7 @@ def plan_reference(
     config: ReplanConfig,
     rng: np.random.Generator,
 ) -> tuple[Reference, PlanResult]:
-    """A smoothed path from ``start`` (nx,) to the goal, planned on ``model`` (a learned one
-    through its fast predictions, :func:`~rompla.learning.model.fast_predictions`).
+    """A smoothed path from ``start`` (nx,) to the goal, planned by :func:`replanner`.
 
     Fresh trees are grown until one reaches the goal, ``config.attempts`` of them at most,
     within ``config.max_time_s`` together; without success the path goes to the node nearest
@@ -198,14 +210,13 @@ def plan_reference(
         The reference and the last :class:`PlanResult` (``reached_goal``, the tree).
     """
     deadline = None if config.max_time_s is None else time.perf_counter() + config.max_time_s
-    fast = fast_predictions(model)
     for _ in range(config.attempts):
         options = config.planner
         if deadline is not None:
             left = max(deadline - time.perf_counter(), 1e-3)
             own = options.max_time_s
             options = replace(options, max_time_s=left if own is None else min(left, own))
-        result = BlindRRT(fast, task, bounds=bounds, config=options, rng=rng).plan(start)
+        result = replanner(model, task, bounds, options, rng).plan(start)
         if result.reached_goal or (deadline is not None and time.perf_counter() >= deadline):
             break
     times = result.dt * np.arange(len(result.states))
