@@ -22,6 +22,8 @@ from rompla.control.replanning import (
     StartChoice,
     nearest_reference,
     plan_reference,
+    references_from_arrays,
+    references_to_arrays,
     replanner,
 )
 from rompla.learning.model import ForwardModel, LWPRModel, rollout
@@ -241,10 +243,7 @@ class Controller(GALMPC):
         self.model.save(directory / "model.npz")
         first, *others = self.library
         np.savez(directory / "reference.npz", times=first.times, states=first.states)
-        arrays = {}
-        for i, ref in enumerate(others):
-            arrays[f"times_{i}"], arrays[f"states_{i}"] = ref.times, ref.states
-        np.savez(directory / "library.npz", **arrays)
+        np.savez(directory / "library.npz", **references_to_arrays(others))
         meta = {
             "format_version": CONTROLLER_VERSION,
             "kind": "rompla-controller",
@@ -291,7 +290,12 @@ class Controller(GALMPC):
         library = []
         if size:
             with np.load(directory / "library.npz") as lib:
-                library = [Reference(lib[f"times_{i}"], lib[f"states_{i}"]) for i in range(size)]
+                library = references_from_arrays(lib)
+            if len(library) != size:
+                raise ValueError(
+                    f"{directory / 'library.npz'} holds {len(library)} references, "
+                    f"controller.json says {size}"
+                )
         rng = np.random.default_rng()
         rng.bit_generator.state = meta["rng_state"]
         return cls(

@@ -48,6 +48,8 @@ __all__ = [
     "StartChoice",
     "nearest_reference",
     "plan_reference",
+    "references_from_arrays",
+    "references_to_arrays",
     "replanner",
 ]
 
@@ -164,6 +166,24 @@ class StartChoice:
     distance: float
     plan_s: float = 0.0
     plan: PlanResult | None = None
+
+
+def references_to_arrays(references: list[Reference]) -> dict[str, np.ndarray]:
+    """References as named arrays (``library_times_<i>``, ``library_states_<i>``), for an
+    ``.npz`` file; :func:`references_from_arrays` inverts it."""
+    out = {}
+    for i, ref in enumerate(references):
+        out[f"library_times_{i}"], out[f"library_states_{i}"] = ref.times, ref.states
+    return out
+
+
+def references_from_arrays(arrays: object) -> list[Reference]:
+    """The references :func:`references_to_arrays` wrote (a dict or an open ``.npz``)."""
+    out = []
+    while f"library_times_{len(out)}" in arrays:
+        i = len(out)
+        out.append(Reference(arrays[f"library_times_{i}"], arrays[f"library_states_{i}"]))
+    return out
 
 
 def nearest_reference(

@@ -27,7 +27,12 @@ import numpy as np
 
 from rompla.control.controller import Controller
 from rompla.control.galmpc import GALMPCConfig
-from rompla.control.replanning import Reference, ReplanConfig
+from rompla.control.replanning import (
+    Reference,
+    ReplanConfig,
+    references_from_arrays,
+    references_to_arrays,
+)
 from rompla.learning.data import TransitionBuffer, learn_from_run
 from rompla.learning.model import ForwardModel, LWPRModel, model_size
 from rompla.persistence import load_checkpoint, save_checkpoint
@@ -370,19 +375,18 @@ class ClosedLoopLearner:
 
 def _library_arrays(library: list[Reference]) -> dict[str, np.ndarray]:
     """The references as a checkpoint's arrays: the first as ``reference_times/_states``."""
-    out = {"reference_times": library[0].times, "reference_states": library[0].states}
-    for i, ref in enumerate(library[1:]):
-        out[f"library_times_{i}"], out[f"library_states_{i}"] = ref.times, ref.states
-    return out
+    first, *others = library
+    return {
+        "reference_times": first.times,
+        "reference_states": first.states,
+        **references_to_arrays(others),
+    }
 
 
 def _library_of(arrays: dict[str, np.ndarray]) -> list[Reference]:
     """Inverse of :func:`_library_arrays`."""
-    library = [Reference(arrays["reference_times"], arrays["reference_states"])]
-    while f"library_times_{len(library) - 1}" in arrays:
-        i = len(library) - 1
-        library.append(Reference(arrays[f"library_times_{i}"], arrays[f"library_states_{i}"]))
-    return library
+    first = Reference(arrays["reference_times"], arrays["reference_states"])
+    return [first, *references_from_arrays(arrays)]
 
 
 @contextmanager
