@@ -8,10 +8,15 @@ import numpy as np
 import pytest
 
 from rompla import make
+from rompla.control.controller import Controller
 from rompla.learning.model import TrueModel
+from rompla.phases.closed_loop import ClosedLoopLearner
+from rompla.phases.episodes import draw_start, evaluate
 from rompla.phases.kipla import KiPLA
+from rompla.phases.pipeline import new_model
 from rompla.phases.settings import derive_settings
 from rompla.plants.dmc import DmControlPlant, load_environment, make_suite, suite_score
+from rompla.utils import wrap_angles
 
 
 @pytest.fixture(scope="module")
@@ -146,3 +151,65 @@ def test_kipla_plans_through_the_plant_what_the_suites_simulator_then_does() -> 
         env.step(action)
     final = plant.wrap(plant.state_of(env.physics))
     np.testing.assert_allclose(task.difference(final, execution.states[-1]), 0.0, atol=1e-9)
+
+
+def _suite_draw(seed: int) -> np.ndarray:
+    """The initial state a fresh suite environment seeded ``seed`` draws (the oracle)."""
+    env = load_environment("cartpole", "swingup", seed=seed)
+    env.reset()
+    return np.concatenate([env.physics.data.qpos, env.physics.data.qvel])
+
+
+def test_a_suite_task_starts_in_the_suites_own_draw(cartpole) -> None:
+    plant, task = cartpole
+    assert task.plant_start and not task.has_start_box
+    for seed in (0, 7):
+        drawn = plant.reset(None, seed=seed)
+        np.testing.assert_allclose(drawn, wrap_angles(_suite_draw(seed), plant.periodic), atol=0)
+        np.testing.assert_array_equal(plant.state, drawn)
+    rng = np.random.default_rng(3)
+    first = draw_start(task, plant, 3)
+    np.testing.assert_array_equal(first, plant.reset(None, seed=int(rng.integers(2**31))))
+    np.testing.assert_array_equal(draw_start(task, plant, 3), first)  # reproducible
+    assert not np.array_equal(draw_start(task, plant, 4), first)
+    # a start box replaces the plant's draw, and the two together are refused
+    boxed = task.with_start_box(task.start - 0.1, task.start + 0.1)
+    assert not boxed.plant_start
+    with pytest.raises(ValueError, match="plant_start"):
+        replace(boxed, plant_start=True)
+    assert type(task).from_dict(task.to_dict()).plant_start
+
+
+class _Recorder:
+    """A controller that pushes nothing and records the states it is reset in."""
+
+    def __init__(self) -> None:
+        self.starts: list[np.ndarray] = []
+
+    def reset(self, state: np.ndarray) -> None:
+        self.starts.append(np.array(state))
+
+    def act(self, state: np.ndarray) -> np.ndarray:
+        return np.zeros(1)
+
+
+def test_evaluate_and_phase2_draw_starts_as_the_suite_does(cartpole) -> None:
+    plant, task = cartpole
+    recorder = _Recorder()
+    evaluate(recorder, lambda seed: plant, task, episodes=3, seconds=0.05, rng=5)
+    rng = np.random.default_rng(5)
+    for got in recorder.starts:
+        rng.integers(2**31)  # the plant's seed
+        expected = _suite_draw(int(rng.integers(2**31)))
+        np.testing.assert_allclose(got, wrap_angles(expected, plant.periodic), atol=0)
+    # phase 2 practises from the suite's draws, not from the one start phase 1 planned from
+    controller = Controller.for_plant(new_model(plant, task), plant, task, rng=0)
+    config = replace(derive_settings(plant, task).phase2, episode_seconds=0.05, replay_passes=0)
+    learner = ClosedLoopLearner(plant, task, controller, config=config, rng=1)
+    firsts = [learner.episode() and learner.last_record.states[0] for _ in range(2)]
+    rng = np.random.default_rng(1)
+    for got in firsts:
+        rng.integers(2**31)  # the noise's seed
+        expected = _suite_draw(int(rng.integers(2**31)))
+        np.testing.assert_allclose(got, wrap_angles(expected, plant.periodic), atol=0)
+    assert not np.allclose(firsts[0], task.start)

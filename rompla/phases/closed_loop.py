@@ -10,7 +10,9 @@ A task with a start box (:attr:`Task.start_low`, :attr:`Task.start_high`) is pra
 drawn in it: the controller re-plans on its model where its references do not reach
 (:mod:`rompla.control.replanning`), the model learns where those swing-ups go, and the stop
 rule judges successes from the drawn starts (the tracking MSE, which compares episodes of one
-reference, is not asked to be stable then).
+reference, is not asked to be stable then).  A task whose plant draws its starts
+(:attr:`Task.plant_start`: a suite's or Gymnasium environment's own draw) is practised from
+those draws.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from rompla.control.replanning import (
 from rompla.learning.data import TransitionBuffer, learn_from_run
 from rompla.learning.model import ForwardModel, LWPRModel, model_size
 from rompla.persistence import load_checkpoint, save_checkpoint
-from rompla.phases.episodes import EpisodeRecord, run_episode
+from rompla.phases.episodes import EpisodeRecord, draw_start, run_episode
 from rompla.plants.base import Plant, ProcessNoise
 from rompla.plants.model_plant import ModelPlant
 from rompla.tasks.task import Task
@@ -230,7 +232,7 @@ class ClosedLoopLearner:
                 dream,
                 self.task,
                 seconds=self.config.episode_seconds,
-                start=self.task.draw_start(self.rng),
+                start=draw_start(self.task, self.plant, self.rng),
                 until_decided=self.config.until_decided,
             )
             wins += record.success
@@ -245,7 +247,7 @@ class ClosedLoopLearner:
     def episode(self) -> EpisodeSummary:
         """One closed-loop episode, then the model learns its transitions."""
         noise_seed = int(self.rng.integers(2**31))
-        first = self.task.draw_start(self.rng)
+        first = draw_start(self.task, self.plant, self.rng)
         with _learning_noise(self.plant, self.config.learning_noise):
             self.plant.reset(first, seed=noise_seed)
             start = time.perf_counter()

@@ -13,7 +13,7 @@ from rompla.plants.base import Plant
 from rompla.tasks.task import Task
 from rompla.utils import as_rng, wrap_angles
 
-__all__ = ["EpisodeRecord", "evaluate", "run_episode"]
+__all__ = ["EpisodeRecord", "draw_start", "evaluate", "run_episode"]
 
 
 @dataclass
@@ -138,6 +138,16 @@ def run_episode(
     )
 
 
+def draw_start(task: Task, plant: Plant, rng: np.random.Generator | int | None) -> np.ndarray:
+    """An episode's start (nx,) as ``task`` says: the plant's own initial-state draw for a
+    :attr:`Task.plant_start` task (``plant.reset(None, seed=...)``, seeded from ``rng``), else
+    :meth:`Task.draw_start` (its box, or its start without a draw)."""
+    if not task.plant_start:
+        return task.draw_start(rng)
+    drawn = plant.reset(None, seed=int(as_rng(rng).integers(2**31)))
+    return np.array(drawn, dtype=float)
+
+
 def _decisive_steps(task: Task, dt: float) -> int | None:
     """Control periods after the goal's first entry that decide a success (None: the end)."""
     if not task.hold.names:
@@ -161,8 +171,8 @@ def evaluate(
         controller: the controller (its model is not updated).
         make_plant: ``seed -> plant`` with the noise to evaluate under.
         task: the task; an episode succeeds when it reaches the goal region and then holds the
-            pole (``run_episode``'s definition) without touching the rail.  Episodes start in
-            its start box when it has one (:meth:`Task.draw_start`), else in its start.
+            pole (``run_episode``'s definition) without touching the rail.  Episodes start as
+            the task says (:func:`draw_start`: its box, the plant's own draw, or its start).
         episodes: how many.
         seconds: episode length.
         start_noise: std of a Gaussian perturbation of the start state (nx,), or None.
@@ -180,7 +190,7 @@ def evaluate(
     results, act_s, steps, choices = [], 0.0, 0, []
     for _ in range(episodes):
         plant = make_plant(int(rng.integers(2**31)))
-        start = task.draw_start(rng)
+        start = draw_start(task, plant, rng)
         if start_noise is not None:
             start = wrap_angles(
                 start + rng.normal(0.0, 1.0, start.shape) * start_noise, plant.periodic

@@ -106,6 +106,24 @@ class DmControlPlant(MujocoPlant):
         self.env.reset()
         return self.state
 
+    def reset(self, state: np.ndarray | None = None, *, seed: int | None = None) -> np.ndarray:
+        """Put the plant in ``state``, or (None) in the suite's own initial-state draw.
+
+        Args:
+            state: shape (nx,); must lie in the valid region.
+            seed: reseeds the process-noise generator, and the suite's generator when it draws
+                the start: the draw is then the one a fresh environment seeded so makes
+                (:func:`load_environment`, :func:`suite_score`).
+
+        Raises:
+            ValueError: as :meth:`PlantBase.reset`.
+        """
+        if state is None:
+            if seed is not None:
+                self.env.task.random.seed(seed)
+            state = self.initial_state()
+        return super().reset(state, seed=seed)
+
     def state_of(self, physics) -> np.ndarray:
         """The state (nx,) of another environment's physics of the same model."""
         return self.state_from(physics.data.qpos, physics.data.qvel)
@@ -160,7 +178,8 @@ def make_suite(
     noise: ProcessNoise | None = None,
     rng: np.random.Generator | int | None = None,
 ) -> tuple[DmControlPlant, Task]:
-    """A dm_control plant and its task: start = the environment's initial state for ``seed``.
+    """A dm_control plant and its task: start = the environment's initial state for ``seed``;
+    episodes start in the suite's own draw (:attr:`Task.plant_start`).
 
     Args:
         name: ``dmc:<domain>-<task>``.
@@ -205,6 +224,7 @@ def make_suite(
         sample_high=high,
         periodic=plant.periodic,
         horizon=goal.horizon,
+        plant_start=True,
     )
     return plant, task
 

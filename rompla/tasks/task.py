@@ -63,6 +63,9 @@ class Task:
             neither; ``low == high`` in a dimension fixes it); None: every episode starts in
             :attr:`start`.  Phase 1 plans from :attr:`start` either way; the controller must
             serve the whole box (:meth:`draw_start`).
+        plant_start: episodes start where the plant's own ``reset(None, seed=...)`` puts it:
+            the initial-state draw of a dm_control suite task or a Gymnasium environment.
+            :attr:`start` is then one such draw, the one phase 1 plans from.  Not with a box.
     """
 
     name: str
@@ -78,6 +81,7 @@ class Task:
     hold: Hold | None = None
     start_low: np.ndarray | None = None
     start_high: np.ndarray | None = None
+    plant_start: bool = False
 
     def __post_init__(self) -> None:
         n = len(self.state_names)
@@ -110,6 +114,8 @@ class Task:
             raise ValueError("Task.start_low and Task.start_high are given together or not at all")
         if self.start_low is None:
             return
+        if self.plant_start:
+            raise ValueError("Task.plant_start draws starts from the plant; it takes no start box")
         for attr in ("start_low", "start_high"):
             object.__setattr__(self, attr, _vector(getattr(self, attr), n, f"Task.{attr}"))
         if np.any(self.start_low > self.start_high):
@@ -125,14 +131,16 @@ class Task:
 
     def draw_start(self, rng: np.random.Generator | int | None) -> np.ndarray:
         """An episode's start (nx,): uniform in the start box, angles wrapped; without a box,
-        :attr:`start` (no draw is made)."""
+        :attr:`start` (no draw is made).  A :attr:`plant_start` task's draw is the plant's
+        (:func:`rompla.phases.episodes.draw_start`)."""
         if not self.has_start_box:
             return self.start.copy()
         return wrap_angles(as_rng(rng).uniform(self.start_low, self.start_high), self.periodic)
 
     def with_start_box(self, low: np.ndarray, high: np.ndarray) -> Task:
-        """This task with episodes starting uniformly in ``[low, high]`` (nx,)."""
-        return replace(self, start_low=low, start_high=high)
+        """This task with episodes starting uniformly in ``[low, high]`` (nx,), instead of in
+        :attr:`start` or the plant's draw."""
+        return replace(self, start_low=low, start_high=high, plant_start=False)
 
     @property
     def state_dim(self) -> int:
@@ -176,6 +184,8 @@ class Task:
         out["horizon"] = self.horizon
         if self.has_start_box:
             out["start_low"], out["start_high"] = self.start_low.tolist(), self.start_high.tolist()
+        if self.plant_start:
+            out["plant_start"] = True
         out["hold"] = {
             "names": list(self.hold.names),
             **{k: getattr(self.hold, k) for k in ("scale", "seconds")},
@@ -199,6 +209,7 @@ class Task:
                 hold=None if hold is None else Hold(**hold),
                 start_low=data.get("start_low"),
                 start_high=data.get("start_high"),
+                plant_start=bool(data.get("plant_start", False)),
                 **arrays,
             )
         except (KeyError, TypeError) as err:
