@@ -7,7 +7,7 @@ gymnasium = pytest.importorskip("gymnasium")
 
 import rompla  # noqa: E402
 from rompla import KiPLAConfig, Plant, ProcessNoise, Task, learn_phase1  # noqa: E402
-from rompla.phases.episodes import run_episode  # noqa: E402
+from rompla.phases.episodes import draw_start, run_episode  # noqa: E402
 from rompla.phases.kipla import execute_open_loop  # noqa: E402
 from rompla.phases.settings import Settings  # noqa: E402
 from rompla.plants.gymnasium_env import GymnasiumPlant  # noqa: E402
@@ -90,6 +90,28 @@ def test_mujoco_reset_draws_the_envs_own_start():
     fresh = gymnasium.make("InvertedPendulum-v5").unwrapped
     fresh.reset(seed=5)
     np.testing.assert_array_equal(plant.reset(seed=5), fresh.state_vector())
+
+
+def test_a_plant_start_task_starts_episodes_in_the_envs_own_draw():
+    plant = GymnasiumPlant("InvertedPendulum-v5")
+    high = np.array([1.0, 0.5, 2.0, 5.0])
+    task = Task(
+        name="inverted-pendulum",
+        state_names=plant.state_names,
+        start=plant.reset(seed=0),
+        goal=np.zeros(4),
+        tolerance=[0.2, 0.05, 0.5, 0.5],
+        weights=1.0 / high,
+        sample_low=-high,
+        sample_high=high,
+        periodic=plant.periodic,
+        horizon=2.0,
+        plant_start=True,
+    )
+    fresh = gymnasium.make("InvertedPendulum-v5").unwrapped
+    fresh.reset(seed=int(np.random.default_rng(2).integers(2**31)))
+    np.testing.assert_array_equal(draw_start(task, plant, 2), fresh.state_vector())
+    assert not np.array_equal(draw_start(task, plant, 3), fresh.state_vector())
 
 
 def test_action_space_must_be_the_ctrlrange():
