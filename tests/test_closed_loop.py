@@ -194,6 +194,16 @@ def test_solved_needs_stable_successes():
     assert learner.solved
     learner.history.append(EpisodeSummary(4, False, tracking_mse=0.45, **base))
     assert not learner.solved
+    # a success rescued by a re-plan ahead is no proof: it breaks the run of successes
+    learner.history = [
+        EpisodeSummary(5, True, tracking_mse=0.45, **base),
+        EpisodeSummary(6, True, tracking_mse=0.45, replans=1, **base),
+    ]
+    assert not learner.solved
+    learner.history.append(EpisodeSummary(7, True, tracking_mse=0.45, **base))
+    assert not learner.solved
+    learner.history.append(EpisodeSummary(8, True, tracking_mse=0.45, **base))
+    assert learner.solved
 
 
 class _PushRight:

@@ -63,6 +63,9 @@ class Phase2Config:
             the model little about tracking the reference.
         stable_episodes: learning ends after this many consecutive successful episodes whose
             tracking MSE is stable: each within ``mse_rtol * mean + mse_atol`` of their mean.
+            A success counts only if tracking never diverged on the way (no re-plan ahead,
+            :mod:`rompla.control.replanning`): a rescued episode shows where the model is
+            still wrong, not that the controller works.
         mse_rtol, mse_atol: see ``stable_episodes``; ``mse_atol`` (squared task-metric units)
             keeps differences among MSEs near zero from counting as instability.
         imagined_episodes: with > 0, the stable successes must also be confirmed in the model:
@@ -135,7 +138,8 @@ class EpisodeSummary:
     wall_s: float
     act_ms: float  # mean controller latency per step
     model_rfs: int
-    # the stop rule after this episode: successes in a row so far, the success rate of the
+    # the stop rule after this episode: successes in a row so far (not rescued by a re-plan
+    # ahead), the success rate of the
     # episodes imagined in the model (None: none were run), and whether it stopped
     successes_in_a_row: int = 0
     imagined_success: float | None = None
@@ -209,7 +213,7 @@ class ClosedLoopLearner:
         """The last ``stable_episodes`` real episodes succeeded with a stable tracking MSE."""
         k = self.config.stable_episodes
         recent = self.history[-k:]
-        if len(recent) < k or not all(e.success for e in recent):
+        if len(recent) < k or not all(_counts(e) for e in recent):
             return False
         if self.task.has_start_box:
             return True
@@ -291,7 +295,7 @@ class ClosedLoopLearner:
         )
         self.history.append(summary)
         previous = self.history[-2].successes_in_a_row if len(self.history) > 1 else 0
-        summary.successes_in_a_row = previous + 1 if summary.success else 0
+        summary.successes_in_a_row = previous + 1 if _counts(summary) else 0
         if self.config.imagined_episodes and self._stable():
             summary.imagined_success = self.imagine(self.config.imagined_episodes)
         summary.stop = self.solved
@@ -373,6 +377,11 @@ class ClosedLoopLearner:
         learner.history = [EpisodeSummary(**e) for e in saved.payload["history"]]
         learner.data = TransitionBuffer.from_arrays(saved.arrays)
         return learner
+
+
+def _counts(episode: EpisodeSummary) -> bool:
+    """Whether ``episode`` counts toward the stop rule: a success not rescued by re-planning."""
+    return episode.success and episode.replans == 0
 
 
 def _library_arrays(library: list[Reference]) -> dict[str, np.ndarray]:
