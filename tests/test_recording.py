@@ -100,6 +100,8 @@ def test_a_replan_is_recorded_with_its_tree_and_reference(tmp_path, mountain_car
     rrd = tmp_path / "replan.rrd"
     with RerunLogger("rompla-test", save_path=rrd) as logger:
         logger.log_replan(3, choice, controller.reference, task=task)
+        # two re-plans ahead in episode 4 (the same tree twice serves to draw)
+        logger.log_replan_ahead(4, [choice.plan, choice.plan], task=task)
     rows: dict[str, int] = {}
     for chunk in RrdReader(rrd).stream().to_chunks():
         if not chunk.is_static:
@@ -107,6 +109,10 @@ def test_a_replan_is_recorded_with_its_tree_and_reference(tmp_path, mountain_car
     for part in ("tree", "reference"):
         assert rows[f"/phase2/replan/projection/position-velocity/{part}"] == 1
     assert rows["/phase2/replan"] == 1
+    for k in (0, 1):
+        for part in ("tree", "path"):
+            assert rows[f"/phase2/replan_ahead/{k}/projection/position-velocity/{part}"] == 1
+    assert rows["/phase2/replan_ahead"] == 1
 
 
 def _protocol_methods() -> dict:
@@ -139,6 +145,7 @@ def test_loggers_implement_the_protocol(logger_class):
         "log_reference",
         "log_phase2_episode",
         "log_replan",
+        "log_replan_ahead",
         "close",
     }
     for name, method in methods.items():

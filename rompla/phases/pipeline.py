@@ -274,6 +274,9 @@ def learn(
         if episode.start_kind in ("regulate", "plan", "no_plan"):
             choice, tracked = learner.controller.last_start, learner.controller.reference
             logger.log_replan(episode.episode, choice, tracked, task=task)
+        if episode.replans:
+            plans = learner.controller.episode_replans
+            logger.log_replan_ahead(episode.episode, plans, task=task)
         if bar is not None:
             bar.update(1)
             bar.set_postfix(mse=f"{episode.tracking_mse:.4f}", ok=episode.success)

@@ -55,6 +55,10 @@ class Logger(Protocol):
         :class:`~rompla.control.replanning.StartChoice` (with the planner's tree) and the
         reference it tracks (``.states`` (K+1, nx))."""
 
+    def log_replan_ahead(self, episode: int, plans: Sequence[object], *, task: object) -> None:
+        """The re-plans ahead of phase-2 episode ``episode``, after tracking diverged: each
+        planner's :class:`~rompla.planning.blind_rrt.PlanResult` (tree and path), in order."""
+
     def close(self) -> None:
         """Flush and close the recording."""
 
@@ -78,6 +82,9 @@ class NullLogger:
         pass
 
     def log_replan(self, *args: object, **kwargs: object) -> None:
+        pass
+
+    def log_replan_ahead(self, *args: object, **kwargs: object) -> None:
         pass
 
     def close(self) -> None:

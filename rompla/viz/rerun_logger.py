@@ -243,6 +243,21 @@ class RerunLogger:
             ),
         )
 
+    def log_replan_ahead(self, episode: int, plans: Sequence[object], *, task: object) -> None:
+        """Re-plan ``k`` of phase-2 episode ``episode`` under ``phase2/replan_ahead/k``: its
+        tree and path (yellow) projected on the state pairs, and a text entry for them all."""
+        self.rec.set_time("episode", sequence=int(episode))
+        for k, plan in enumerate(plans):
+            paths = {"path": (plan.states, _PLAN_COLOR)}
+            self._log_projections(
+                f"phase2/replan_ahead/{k}/projection", plan.tree, paths, task=task
+            )
+        reached = ", ".join("goal" if p.reached_goal else "no goal" for p in plans)
+        self.rec.log(
+            "phase2/replan_ahead",
+            rr.TextLog(f"episode {episode} re-planned ahead {len(plans)} times: {reached}"),
+        )
+
     def close(self) -> None:
         """Flush everything to the file or viewer."""
         self.rec.flush()
