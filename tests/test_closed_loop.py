@@ -13,7 +13,7 @@ from rompla.control.controller import Controller, load_controller
 from rompla.control.galmpc import GALMPCConfig
 from rompla.control.smoothing import make_reference
 from rompla.learning.model import LWPRModel, TrueModel
-from rompla.phases.closed_loop import ClosedLoopLearner, Phase2Config
+from rompla.phases.closed_loop import ClosedLoopLearner, EpisodeSummary, Phase2Config
 from rompla.phases.episodes import evaluate
 from rompla.phases.pipeline import learn, load_model
 from rompla.phases.settings import derive_settings
@@ -194,16 +194,6 @@ def test_solved_needs_stable_successes():
     assert learner.solved
     learner.history.append(EpisodeSummary(4, False, tracking_mse=0.45, **base))
     assert not learner.solved
-    # a success rescued by a re-plan ahead is no proof: it breaks the run of successes
-    learner.history = [
-        EpisodeSummary(5, True, tracking_mse=0.45, **base),
-        EpisodeSummary(6, True, tracking_mse=0.45, replans=1, **base),
-    ]
-    assert not learner.solved
-    learner.history.append(EpisodeSummary(7, True, tracking_mse=0.45, **base))
-    assert not learner.solved
-    learner.history.append(EpisodeSummary(8, True, tracking_mse=0.45, **base))
-    assert learner.solved
 
 
 class _PushRight:
@@ -492,6 +482,27 @@ def test_phase2_practises_from_starts_drawn_in_the_box():
     again, _, firsts_again = _box_learner(0, max_episodes=2, stable_episodes=2, mse_rtol=1e-12)
     again.run()
     np.testing.assert_array_equal(np.array(firsts_again), starts)
+
+
+def test_a_box_stop_rule_wants_successes_without_a_re_plan_ahead():
+    learner, _, _ = _box_learner(0, stable_episodes=2)
+    base = dict(reached_goal=True, balanced=True, valid=True, steps=1, real_interaction_s=1.0)
+    more = dict(wall_s=0.0, act_ms=0.0, model_rfs=1, tracking_mse=0.1)
+
+    def episode(i, replans):
+        return EpisodeSummary(i, True, replans=replans, **base, **more)
+
+    learner.history = [episode(1, 0), episode(2, 1)]
+    assert not learner.solved  # the second success was rescued by a re-plan
+    learner.history.append(episode(3, 0))
+    assert not learner.solved
+    learner.history.append(episode(4, 0))
+    assert learner.solved
+    # a task without a box asks for a stable MSE, rescued or not
+    plant, task, controller = _mc_reference_controller()
+    single = ClosedLoopLearner(plant, task, controller, config=Phase2Config(stable_episodes=2))
+    single.history = [episode(1, 0), episode(2, 1)]
+    assert single.solved
 
 
 def test_a_boxed_phase2_checkpoint_keeps_its_library(tmp_path):

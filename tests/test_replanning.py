@@ -144,26 +144,6 @@ def test_regulation_holds_the_goal_without_a_reference(cartpole) -> None:
     assert len(controller.library) == 1
 
 
-def test_regulation_knocked_off_its_predicted_closed_loop_plans_ahead(cartpole) -> None:
-    """Regulating, the controller follows the closed loop the model predicted for it; knocked
-    far off it (and the goal), it plans ahead as tracking a reference does."""
-    plant, task = cartpole
-    controller = _true_controller(plant, task)
-    near = task.goal + np.array([0.05, 0.0, 0.0, -0.5])
-    state = plant.reset(near)
-    controller.reset(state)
-    assert controller.last_start.kind == "regulate"
-    predicted = controller._expected
-    assert task.is_goal(predicted[-1]) and np.allclose(predicted[0], near)
-    for _ in range(30):  # on the predicted closed loop: no re-plan
-        state, _ = plant.step(controller.act(state))
-    assert controller._ahead is None and not controller.episode_replans
-    knocked = plant.reset(np.array([-np.pi, 0.0, 0.0, -1.0]))
-    assert controller.reference.distance(task.goal, knocked) > controller.replan.diverge_tolerance
-    controller.act(knocked)
-    assert controller._ahead is not None  # planning ahead from where the lead takes it
-
-
 def test_regulation_can_be_limited_to_the_goal_region(cartpole) -> None:
     plant, task = cartpole
     replan = replace(derive_settings(plant, task).phase2.replan, regulate_periods=0)

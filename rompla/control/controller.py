@@ -79,10 +79,6 @@ class Controller(GALMPC):
         self.replan = replan
         self.library = [Reference(self.reference.times, self.reference.states)]
         self._tracked = 0  # library index of self.reference (-1: the goal alone)
-        # While regulating: the closed loop the model predicted for it (None: the goal), and
-        # the control steps taken since it began.
-        self._expected: np.ndarray | None = None
-        self._regulated_steps = 0
         for ref in library:
             self.track(ref.times, ref.states)  # checks it
             self.library.append(Reference(self.reference.times, self.reference.states))
@@ -99,7 +95,6 @@ class Controller(GALMPC):
 
     def _use(self, reference: int, index: int) -> None:
         """Track library reference ``reference`` from point ``index`` (-1: the goal alone)."""
-        self._expected, self._regulated_steps = None, 0
         if reference == self._tracked and reference >= 0:
             self.reference.reset(index=index)
             self.target_state = self.reference.point.copy()
@@ -134,10 +129,9 @@ class Controller(GALMPC):
         if distance <= self.fit_tolerance:
             choice = StartChoice("reference", reference, index, distance)
             self._use(reference, index)
-        elif (expected := self._regulation(s)) is not None:
+        elif self._regulates(s):
             choice = StartChoice("regulate", -1, 0, distance)
             self._use(-1, 0)
-            self._expected = expected
         else:
             planned, result = plan_reference(
                 self.model, self.task, self.bounds, s, self.replan, self.rng
@@ -162,22 +156,15 @@ class Controller(GALMPC):
         action = super().act(state)
         if self._diverged(np.asarray(state, dtype=float)):
             self._plan_ahead(np.asarray(state, dtype=float))
-        self._regulated_steps += 1
         return action
 
     def _diverged(self, state: np.ndarray) -> bool:
-        """Whether the state is more than ``replan.diverge_tolerance`` from where it should be:
-        the selected reference point, or while regulating the closed loop the model predicted
-        for it (the goal once that ends, or without one), with re-plans left."""
         replan = self.replan
         if replan is None or replan.diverge_tolerance is None or self.last_plan is None:
             return False
-        if len(self.episode_replans) >= replan.max_replans:
-            return False
-        expected = self.reference.point
-        if self._expected is not None and self._regulated_steps < len(self._expected):
-            expected = self._expected[self._regulated_steps]
-        return bool(self.reference.distance(expected, state) > replan.diverge_tolerance)
+        if self._tracked == -1 or len(self.episode_replans) >= replan.max_replans:
+            return False  # regulating to the goal, or out of re-plans
+        return bool(self.reference.distance(self.reference.point, state) > replan.diverge_tolerance)
 
     def _plan_ahead(self, state: np.ndarray) -> None:
         """Commit to the next actions of the horizon plan and grow a tree from where the model
@@ -223,28 +210,27 @@ class Controller(GALMPC):
             self._plan_ahead(state)
         return action
 
-    def _regulation(self, state: np.ndarray) -> np.ndarray | None:
-        """The closed loop (T+1, nx) the learned model predicts when GAL-MPC tracks the goal
-        alone from ``state``, if it reaches and holds the goal: it enters the goal region
-        within ``replan.regulate_periods`` (noise-free), holds it to the end and stays in the
-        valid region; from inside the goal region, the state alone.  None: it does not.
-        The closed loop imagined is the controller's own, so its generator moves on."""
+    def _regulates(self, state: np.ndarray) -> bool:
+        """Whether GAL-MPC reaches and holds the goal from ``state`` without a reference: inside
+        the goal region, or when, tracking the goal alone in the learned model (noise-free) for
+        ``replan.regulate_periods``, it enters the goal region, holds it to the end and stays
+        in the valid region.  The closed loop imagined is the controller's own, so its
+        generator moves on."""
         if self.task.is_goal(state):
-            return state[None].copy()
+            return True
         periods = self.replan.regulate_periods
         if periods is None:
             periods = 2 * self.config.horizon_steps
         self._use(-1, 0)
         states = [state]
         for _ in range(periods):
-            action = super().act(states[-1])
+            action = self.act(states[-1])
             states.append(self.model.predict_next(states[-1][None], action[None])[0])
-        predicted = np.asarray(states)
-        if not periods or not np.all(self.bounds.contains(predicted[1:])):
-            return None
-        in_goal = self.task.is_goal(predicted[1:])
-        holds = in_goal.any() and np.all(self.task.holds(predicted[1 + int(np.argmax(in_goal)) :]))
-        return predicted if holds else None
+        predicted = np.asarray(states[1:])
+        if not periods or not np.all(self.bounds.contains(predicted)):
+            return False
+        in_goal = self.task.is_goal(predicted)
+        return bool(in_goal.any() and np.all(self.task.holds(predicted[int(np.argmax(in_goal)) :])))
 
     def save(self, directory: str | os.PathLike) -> None:
         """Write the controller to ``directory``: ``controller.json``, ``reference.npz`` (the

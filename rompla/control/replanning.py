@@ -16,9 +16,8 @@ an episode starts, :func:`choose_start` decides how to begin from the state it s
 4. ``"no_plan"``: no tree reached the goal; the path to the node nearest the goal is tracked, and
    the controller's horizon goes for the goal after it.  It is not kept.
 
-During an episode, when the state has diverged by more than ``diverge_tolerance`` from where it
-should be (the selected reference point; while regulating, the closed loop the model predicted
-for it, then the goal), the controller re-plans *ahead* without missing its period: it commits to
+During an episode, when the state has diverged from the selected reference point by more than
+``diverge_tolerance``, the controller re-plans *ahead* without missing its period: it commits to
 the next ``lead_periods`` actions of its current horizon plan (open loop, as phase 1 executes;
 default the whole plan, 1 s on the cart-pole: a re-plan takes a median of about half that),
 grows a tree from the state the model predicts at their end, ``lead_batches`` batches of
@@ -72,8 +71,7 @@ class ReplanConfig:
             (None: twice the controller's horizon; 0: regulate only inside the goal region).
         smoothing_order: order of the planned path's smoothing (default the paper's rule).
         diverge_tolerance: re-plan during an episode when the state is farther than this from
-            where it should be (the task's weighted metric; see the module docstring); None:
-            never.  Horizon
+            the selected reference point (the task's weighted metric); None: never.  Horizon
             mode only.
         lead_periods: control periods between the divergence and the new reference's start
             (None: the controller's whole horizon plan).

@@ -9,10 +9,11 @@ holds it) and its tracking error is low and stable over several episodes.
 A task with a start box (:attr:`Task.start_low`, :attr:`Task.start_high`) is practised from starts
 drawn in it: the controller re-plans on its model where its references do not reach
 (:mod:`rompla.control.replanning`), the model learns where those swing-ups go, and the stop
-rule judges successes from the drawn starts (the tracking MSE, which compares episodes of one
-reference, is not asked to be stable then).  A task whose plant draws its starts
-(:attr:`Task.plant_start`: a suite's or Gymnasium environment's own draw) is practised from
-those draws.
+rule judges successes from the drawn starts.  The tracking MSE, which compares episodes of one
+reference, is not asked to be stable then; instead, no success may have needed a re-plan ahead
+(tracking diverged): a rescue shows a part of the distribution the model does not know yet.
+A task whose plant draws its starts (:attr:`Task.plant_start`: a suite's or Gymnasium
+environment's own draw) is practised from those draws.
 """
 
 from __future__ import annotations
@@ -63,9 +64,7 @@ class Phase2Config:
             the model little about tracking the reference.
         stable_episodes: learning ends after this many consecutive successful episodes whose
             tracking MSE is stable: each within ``mse_rtol * mean + mse_atol`` of their mean.
-            A success counts only if tracking never diverged on the way (no re-plan ahead,
-            :mod:`rompla.control.replanning`): a rescued episode shows where the model is
-            still wrong, not that the controller works.
+            With a start box, successes none of which needed a re-plan ahead instead.
         mse_rtol, mse_atol: see ``stable_episodes``; ``mse_atol`` (squared task-metric units)
             keeps differences among MSEs near zero from counting as instability.
         imagined_episodes: with > 0, the stable successes must also be confirmed in the model:
@@ -138,8 +137,7 @@ class EpisodeSummary:
     wall_s: float
     act_ms: float  # mean controller latency per step
     model_rfs: int
-    # the stop rule after this episode: successes in a row so far (not rescued by a re-plan
-    # ahead), the success rate of the
+    # the stop rule after this episode: successes in a row so far, the success rate of the
     # episodes imagined in the model (None: none were run), and whether it stopped
     successes_in_a_row: int = 0
     imagined_success: float | None = None
@@ -210,13 +208,14 @@ class ClosedLoopLearner:
         return imagined is not None and imagined >= self.config.imagined_success
 
     def _stable(self) -> bool:
-        """The last ``stable_episodes`` real episodes succeeded with a stable tracking MSE."""
+        """The last ``stable_episodes`` real episodes succeeded and tracked well: with a stable
+        tracking MSE, or from a start box without a re-plan ahead."""
         k = self.config.stable_episodes
         recent = self.history[-k:]
-        if len(recent) < k or not all(_counts(e) for e in recent):
+        if len(recent) < k or not all(e.success for e in recent):
             return False
         if self.task.has_start_box:
-            return True
+            return not any(e.replans for e in recent)
         mse = np.array([e.tracking_mse for e in recent])
         bound = self.config.mse_rtol * mse.mean() + self.config.mse_atol
         return bool(np.all(np.abs(mse - mse.mean()) <= bound))
@@ -295,7 +294,7 @@ class ClosedLoopLearner:
         )
         self.history.append(summary)
         previous = self.history[-2].successes_in_a_row if len(self.history) > 1 else 0
-        summary.successes_in_a_row = previous + 1 if _counts(summary) else 0
+        summary.successes_in_a_row = previous + 1 if summary.success else 0
         if self.config.imagined_episodes and self._stable():
             summary.imagined_success = self.imagine(self.config.imagined_episodes)
         summary.stop = self.solved
@@ -377,11 +376,6 @@ class ClosedLoopLearner:
         learner.history = [EpisodeSummary(**e) for e in saved.payload["history"]]
         learner.data = TransitionBuffer.from_arrays(saved.arrays)
         return learner
-
-
-def _counts(episode: EpisodeSummary) -> bool:
-    """Whether ``episode`` counts toward the stop rule: a success not rescued by re-planning."""
-    return episode.success and episode.replans == 0
 
 
 def _library_arrays(library: list[Reference]) -> dict[str, np.ndarray]:
