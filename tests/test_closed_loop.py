@@ -484,24 +484,24 @@ def test_phase2_practises_from_starts_drawn_in_the_box():
     np.testing.assert_array_equal(np.array(firsts_again), starts)
 
 
-def test_a_box_stop_rule_wants_successes_without_a_re_plan_ahead():
+def test_a_box_stop_rule_wants_successes_that_never_diverged():
     learner, _, _ = _box_learner(0, stable_episodes=2)
     base = dict(reached_goal=True, balanced=True, valid=True, steps=1, real_interaction_s=1.0)
     more = dict(wall_s=0.0, act_ms=0.0, model_rfs=1, tracking_mse=0.1)
 
-    def episode(i, replans):
-        return EpisodeSummary(i, True, replans=replans, **base, **more)
+    def episode(i, diverged):
+        return EpisodeSummary(i, True, diverged=diverged, **base, **more)
 
-    learner.history = [episode(1, 0), episode(2, 1)]
-    assert not learner.solved  # the second success was rescued by a re-plan
-    learner.history.append(episode(3, 0))
+    learner.history = [episode(1, False), episode(2, True)]
+    assert not learner.solved  # the second success diverged on the way
+    learner.history.append(episode(3, False))
     assert not learner.solved
-    learner.history.append(episode(4, 0))
+    learner.history.append(episode(4, False))
     assert learner.solved
-    # a task without a box asks for a stable MSE, rescued or not
+    # a task without a box asks for a stable MSE, diverged or not
     plant, task, controller = _mc_reference_controller()
     single = ClosedLoopLearner(plant, task, controller, config=Phase2Config(stable_episodes=2))
-    single.history = [episode(1, 0), episode(2, 1)]
+    single.history = [episode(1, False), episode(2, True)]
     assert single.solved
 
 

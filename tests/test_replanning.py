@@ -144,6 +144,26 @@ def test_regulation_holds_the_goal_without_a_reference(cartpole) -> None:
     assert len(controller.library) == 1
 
 
+def test_a_regulation_off_its_predicted_closed_loop_diverged_without_re_planning(cartpole):
+    plant, task = cartpole
+    controller = _true_controller(plant, task)
+    near = task.goal + np.array([0.05, 0.0, 0.0, -0.5])
+    state = plant.reset(near)
+    controller.reset(state)
+    assert controller.last_start.kind == "regulate"
+    predicted = controller._expected
+    assert np.allclose(predicted[0], near) and task.is_goal(predicted[-1])
+    for _ in range(20):  # on its way: the true model predicted it exactly
+        state, _ = plant.step(controller.act(state))
+    assert not controller.episode_diverged
+    knocked = np.array([-np.pi, 0.0, 0.0, -1.0])  # hanging, left of centre
+    controller.act(knocked)
+    assert controller.episode_diverged
+    assert controller._ahead is None and not controller.episode_replans  # GAL-MPC goes on
+    controller.reset(near)
+    assert not controller.episode_diverged
+
+
 def test_regulation_can_be_limited_to_the_goal_region(cartpole) -> None:
     plant, task = cartpole
     replan = replace(derive_settings(plant, task).phase2.replan, regulate_periods=0)
@@ -260,7 +280,9 @@ def test_a_diverged_episode_replans_ahead_and_reaches_the_goal(cartpole) -> None
         state, _ = plant.step(controller.act(state))
     assert not controller.episode_replans and controller._ahead is None
     state = plant.reset(np.array([-np.pi, 0.0, 0.0, -1.0]))  # knocked down, left of centre
+    assert not controller.episode_diverged
     action = controller.act(state)  # tracks on, sees the divergence
+    assert controller.episode_diverged
     committed = controller.last_plan.copy()  # the whole horizon plan: 50 periods
     np.testing.assert_array_equal(action, committed[0])
     twin = copy.deepcopy(controller)  # a copy mid-re-plan (a bench's learning curve makes one)

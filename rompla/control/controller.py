@@ -58,6 +58,12 @@ class Controller(GALMPC):
         library: the references, the first one given first.
         last_start: how the last ``reset(state)`` began (a
             :class:`~rompla.control.replanning.StartChoice`), None before one.
+        episode_diverged: whether, since the last reset, the state has been farther than
+            ``replan.diverge_tolerance`` from where it should be: the selected reference point
+            (which re-plans ahead), or, regulating from a reset, the closed loop the model
+            predicted for it (which does not: GAL-MPC recovers from that better than an
+            open-loop lead and a fresh plan did).  Phase 2 reads it as a part of the state
+            space the model does not know yet.
     """
 
     def __init__(
@@ -86,6 +92,10 @@ class Controller(GALMPC):
         self.last_start: StartChoice | None = None
         self._ahead: _Ahead | None = None
         self.episode_replans: list[PlanResult] = []
+        self.episode_diverged = False
+        # regulating from a reset: the closed loop the model predicted, and the steps taken
+        self._expected: np.ndarray | None = None
+        self._regulated_steps = 0
 
     @property
     def fit_tolerance(self) -> float:
@@ -113,7 +123,8 @@ class Controller(GALMPC):
         Raises:
             ValueError: a state of the wrong shape or not finite.
         """
-        self._ahead, self.episode_replans = None, []
+        self._ahead, self.episode_replans, self.episode_diverged = None, [], False
+        self._expected = None
         if state is None or self.replan is None:
             self._use(0, 0)
             return self
@@ -129,9 +140,10 @@ class Controller(GALMPC):
         if distance <= self.fit_tolerance:
             choice = StartChoice("reference", reference, index, distance)
             self._use(reference, index)
-        elif self._regulates(s):
+        elif (expected := self._regulation(s)) is not None:
             choice = StartChoice("regulate", -1, 0, distance)
             self._use(-1, 0)
+            self._expected, self._regulated_steps = expected, 0
         else:
             planned, result = plan_reference(
                 self.model, self.task, self.bounds, s, self.replan, self.rng
@@ -153,10 +165,23 @@ class Controller(GALMPC):
         (:mod:`rompla.control.replanning`)."""
         if self._ahead is not None:
             return self._act_ahead(np.asarray(state, dtype=float))
+        state = np.asarray(state, dtype=float)
         action = super().act(state)
-        if self._diverged(np.asarray(state, dtype=float)):
-            self._plan_ahead(np.asarray(state, dtype=float))
+        if self._diverged(state):
+            self.episode_diverged = True
+            self._plan_ahead(state)
+        elif self._tracked == -1 and self._expected is not None:
+            self._watch_regulation(state)
         return action
+
+    def _watch_regulation(self, state: np.ndarray) -> None:
+        k = self._regulated_steps
+        self._regulated_steps += 1
+        tolerance = self.replan.diverge_tolerance
+        if tolerance is None or k >= len(self._expected):
+            return
+        if self.reference.distance(self._expected[k], state) > tolerance:
+            self.episode_diverged = True
 
     def _diverged(self, state: np.ndarray) -> bool:
         replan = self.replan
@@ -210,27 +235,28 @@ class Controller(GALMPC):
             self._plan_ahead(state)
         return action
 
-    def _regulates(self, state: np.ndarray) -> bool:
-        """Whether GAL-MPC reaches and holds the goal from ``state`` without a reference: inside
-        the goal region, or when, tracking the goal alone in the learned model (noise-free) for
-        ``replan.regulate_periods``, it enters the goal region, holds it to the end and stays
-        in the valid region.  The closed loop imagined is the controller's own, so its
-        generator moves on."""
+    def _regulation(self, state: np.ndarray) -> np.ndarray | None:
+        """The closed loop (T+1, nx) the learned model predicts when GAL-MPC tracks the goal
+        alone from ``state``, if it reaches and holds the goal: it enters the goal region
+        within ``replan.regulate_periods`` (noise-free), holds it to the end and stays in the
+        valid region; from inside the goal region, the state alone.  None: it does not.
+        The closed loop imagined is the controller's own, so its generator moves on."""
         if self.task.is_goal(state):
-            return True
+            return state[None].copy()
         periods = self.replan.regulate_periods
         if periods is None:
             periods = 2 * self.config.horizon_steps
         self._use(-1, 0)
         states = [state]
         for _ in range(periods):
-            action = self.act(states[-1])
+            action = super().act(states[-1])
             states.append(self.model.predict_next(states[-1][None], action[None])[0])
-        predicted = np.asarray(states[1:])
-        if not periods or not np.all(self.bounds.contains(predicted)):
-            return False
-        in_goal = self.task.is_goal(predicted)
-        return bool(in_goal.any() and np.all(self.task.holds(predicted[int(np.argmax(in_goal)) :])))
+        predicted = np.asarray(states)
+        if not periods or not np.all(self.bounds.contains(predicted[1:])):
+            return None
+        in_goal = self.task.is_goal(predicted[1:])
+        holds = in_goal.any() and np.all(self.task.holds(predicted[1 + int(np.argmax(in_goal)) :]))
+        return predicted if holds else None
 
     def save(self, directory: str | os.PathLike) -> None:
         """Write the controller to ``directory``: ``controller.json``, ``reference.npz`` (the

@@ -10,8 +10,10 @@ A task with a start box (:attr:`Task.start_low`, :attr:`Task.start_high`) is pra
 drawn in it: the controller re-plans on its model where its references do not reach
 (:mod:`rompla.control.replanning`), the model learns where those swing-ups go, and the stop
 rule judges successes from the drawn starts.  The tracking MSE, which compares episodes of one
-reference, is not asked to be stable then; instead, no success may have needed a re-plan ahead
-(tracking diverged): a rescue shows a part of the distribution the model does not know yet.
+reference, is not asked to be stable then; instead, no success may have diverged from where the
+controller meant to go (:attr:`Controller.episode_diverged`: a reference, or the closed loop
+the model predicted for a regulation): that shows a part of the distribution the model does
+not know yet.
 A task whose plant draws its starts (:attr:`Task.plant_start`: a suite's or Gymnasium
 environment's own draw) is practised from those draws.
 """
@@ -64,7 +66,8 @@ class Phase2Config:
             the model little about tracking the reference.
         stable_episodes: learning ends after this many consecutive successful episodes whose
             tracking MSE is stable: each within ``mse_rtol * mean + mse_atol`` of their mean.
-            With a start box, successes none of which needed a re-plan ahead instead.
+            With a start box, successes none of which diverged
+            (:attr:`Controller.episode_diverged`) instead.
         mse_rtol, mse_atol: see ``stable_episodes``; ``mse_atol`` (squared task-metric units)
             keeps differences among MSEs near zero from counting as instability.
         imagined_episodes: with > 0, the stable successes must also be confirmed in the model:
@@ -147,6 +150,8 @@ class EpisodeSummary:
     start_kind: str | None = None
     start_s: float = 0.0
     replans: int = 0  # re-plans during the episode, after tracking diverged
+    # the state left where it should be (:attr:`Controller.episode_diverged`), re-planned or not
+    diverged: bool = False
 
 
 EpisodeCallback = Callable[["ClosedLoopLearner", EpisodeSummary, EpisodeRecord], None]
@@ -209,13 +214,13 @@ class ClosedLoopLearner:
 
     def _stable(self) -> bool:
         """The last ``stable_episodes`` real episodes succeeded and tracked well: with a stable
-        tracking MSE, or from a start box without a re-plan ahead."""
+        tracking MSE, or from a start box without diverging."""
         k = self.config.stable_episodes
         recent = self.history[-k:]
         if len(recent) < k or not all(e.success for e in recent):
             return False
         if self.task.has_start_box:
-            return not any(e.replans for e in recent)
+            return not any(e.diverged for e in recent)
         mse = np.array([e.tracking_mse for e in recent])
         bound = self.config.mse_rtol * mse.mean() + self.config.mse_atol
         return bool(np.all(np.abs(mse - mse.mean()) <= bound))
@@ -291,6 +296,7 @@ class ClosedLoopLearner:
             start_kind=None if choice is None else choice.kind,
             start_s=choice_s,
             replans=len(getattr(self.controller, "episode_replans", ())),
+            diverged=bool(getattr(self.controller, "episode_diverged", False)),
         )
         self.history.append(summary)
         previous = self.history[-2].successes_in_a_row if len(self.history) > 1 else 0

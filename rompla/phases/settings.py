@@ -12,9 +12,11 @@ Its rules:
   dropped: controllers then passed the stop rule that failed whole episodes.
 - **Phase 2 stops after three stable successes in a row**, not five: with episodes that end
   once decided, the stop rule's proof was most of phase 2's interaction.  A start box's stop
-  rule asks that none of them needed a re-plan ahead.  Asking it of every task was tried and
-  dropped: on dm_control's cart-pole, where re-plans ahead are common, phase 2 then ran all
-  its 25 episodes (seed 0).
+  rule asks that none of them diverged from where the controller meant to go.  Asking it of
+  every task was tried and dropped: on dm_control's cart-pole, where re-plans ahead are common,
+  phase 2 then ran all its 25 episodes (seed 0).  Re-planning ahead when a regulation leaves
+  its predicted closed loop was tried and dropped too: it lowered a weakly learned controller's
+  success from random starts from 83 % to 75 % (71 % when only late).
 - **Learning noise.** Phase 2 learns under a force disturbance of a tenth of the largest action
   half-range, in the actuators' units (1 N for the paper's ±10 N cart), on plants that can be
   disturbed (``set_noise``).
