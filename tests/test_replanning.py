@@ -9,7 +9,7 @@ import pytest
 import rompla
 from rompla.control.controller import Controller
 from rompla.control.replanning import ReplanConfig, nearest_reference
-from rompla.learning.model import TrueModel
+from rompla.learning.model import TrueModel, rollout
 from rompla.phases.settings import derive_settings, load_settings
 
 
@@ -299,3 +299,28 @@ def test_a_diverged_episode_replans_ahead_and_reaches_the_goal(cartpole) -> None
     assert len(controller.library) == 2  # the new reference, kept
     tail = np.array(states[-50:])
     assert np.all(task.is_goal(tail[-1:])) and np.all(task.holds(tail))
+
+
+def test_planning_ahead_uses_the_planners_fast_predictions(mountain_car_learned, monkeypatch):
+    """A re-plan ahead predicts its lead as its planner does, in LWPR's local-linear form: the
+    exact form's typed list compiles in a new process, which stalled the first re-plan by over
+    a second.  The lead's end equals the exact prediction to rounding."""
+    from rompla.control.controller import load_controller
+    from rompla.learning.model import LWPRModel
+
+    controller = load_controller(mountain_car_learned)
+    state = controller.task.start.copy()
+    controller.reset(state)
+    controller.act(state)
+    lead = controller.last_plan[: controller.replan.lead_periods]
+    exact = rollout(controller.model, state[None], lead[:, None])[-1, 0]
+    original = LWPRModel.compiled
+
+    def local_only(self, *, local=False):
+        assert local, "the exact form was asked for while planning ahead"
+        return original(self, local=local)
+
+    monkeypatch.setattr(LWPRModel, "compiled", local_only)
+    controller._plan_ahead(state)
+    assert controller._ahead is not None
+    np.testing.assert_allclose(controller._ahead.root, exact, rtol=0, atol=1e-9)

@@ -193,12 +193,14 @@ class Controller(GALMPC):
 
     def _plan_ahead(self, state: np.ndarray) -> None:
         """Commit to the next actions of the horizon plan and grow a tree from where the model
-        says they lead."""
+        says they lead.  The lead is predicted as the tree grows, by the planner's fast
+        predictions: the model's exact path views LWPR's state in a numba typed list, whose
+        methods compile in every new process, and the first re-plan then took over a second."""
         actions = self.last_plan[: self.replan.lead_periods]
-        root = rollout(self.model, state[None], actions[:, None])[-1, 0]
+        planner = replanner(self.model, self.task, self.bounds, self.replan.planner, self.rng)
+        root = rollout(planner.model, state[None], actions[:, None])[-1, 0]
         if not (np.all(np.isfinite(root)) and self.bounds.contains(root)):
             return
-        planner = replanner(self.model, self.task, self.bounds, self.replan.planner, self.rng)
         self._ahead = _Ahead(planner.growth(root), list(actions[1:]), root)
 
     def _act_ahead(self, state: np.ndarray) -> np.ndarray:
