@@ -92,13 +92,13 @@ def test_mujoco_reset_draws_the_envs_own_start():
     np.testing.assert_array_equal(plant.reset(seed=5), fresh.state_vector())
 
 
-def test_a_plant_start_task_starts_episodes_in_the_envs_own_draw():
-    plant = GymnasiumPlant("InvertedPendulum-v5")
+def _inverted_pendulum_task(plant, start, **options):
+    """The README's task for InvertedPendulum-v5: upright, the cart at the centre."""
     high = np.array([1.0, 0.5, 2.0, 5.0])
-    task = Task(
+    return Task(
         name="inverted-pendulum",
         state_names=plant.state_names,
-        start=plant.reset(seed=0),
+        start=start,
         goal=np.zeros(4),
         tolerance=[0.2, 0.05, 0.5, 0.5],
         weights=1.0 / high,
@@ -106,8 +106,13 @@ def test_a_plant_start_task_starts_episodes_in_the_envs_own_draw():
         sample_high=high,
         periodic=plant.periodic,
         horizon=2.0,
-        plant_start=True,
+        **options,
     )
+
+
+def test_a_plant_start_task_starts_episodes_in_the_envs_own_draw():
+    plant = GymnasiumPlant("InvertedPendulum-v5")
+    task = _inverted_pendulum_task(plant, plant.reset(seed=0), plant_start=True)
     fresh = gymnasium.make("InvertedPendulum-v5").unwrapped
     fresh.reset(seed=int(np.random.default_rng(2).integers(2**31)))
     np.testing.assert_array_equal(draw_start(task, plant, 2), fresh.state_vector())
@@ -303,19 +308,7 @@ def test_mujoco_force_noise_is_seeded():
 def test_kipla_learns_the_inverted_pendulum_from_scratch():
     # The README's example: the pole, tilted 0.15 rad, brought upright and the cart stopped.
     plant = GymnasiumPlant("InvertedPendulum-v5")
-    high = np.array([1.0, 0.5, 2.0, 5.0])
-    task = Task(
-        name="inverted-pendulum",
-        state_names=plant.state_names,
-        start=[0.0, 0.15, 0.0, 0.0],
-        goal=np.zeros(4),
-        tolerance=[0.2, 0.05, 0.5, 0.5],
-        weights=1.0 / high,
-        sample_low=-high,
-        sample_high=high,
-        periodic=plant.periodic,
-        horizon=2.0,
-    )
+    task = _inverted_pendulum_task(plant, [0.0, 0.15, 0.0, 0.0])
     settings = Settings(kipla=KiPLAConfig(max_iterations=40))  # LWPR's own defaults
     kipla = learn_phase1(plant, task, settings=settings, seed=0)
     assert kipla.solved

@@ -163,14 +163,14 @@ class Controller(GALMPC):
     def act(self, state: np.ndarray) -> np.ndarray:
         """The action (nu,) for ``state`` (nx,); re-plans ahead when tracking has diverged
         (:mod:`rompla.control.replanning`)."""
-        if self._ahead is not None:
-            return self._act_ahead(np.asarray(state, dtype=float))
         state = np.asarray(state, dtype=float)
+        if self._ahead is not None:
+            return self._act_ahead(state)
         action = super().act(state)
         if self._diverged(state):
             self.episode_diverged = True
             self._plan_ahead(state)
-        elif self._tracked == -1 and self._expected is not None:
+        elif self._expected is not None:  # regulating from a reset: it never re-plans
             self._watch_regulation(state)
         return action
 
