@@ -216,7 +216,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from rompla.plants.mujoco_plant import MujocoPlant
     from rompla.tasks.registry import make
 
-    controller = load_controller(args.run_dir)
+    controller = load_controller(args.run_dir).warm_up()
     name = controller.task.name
     mjcf = Path(args.run_dir) / PLANT_FILE
 

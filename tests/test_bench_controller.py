@@ -1,7 +1,8 @@
-"""`rompla bench controller`: both implementations of GAL-MPC's population cost, timed."""
+"""`rompla bench controller`: the implementations of GAL-MPC's population cost, timed."""
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 
@@ -11,21 +12,23 @@ from rompla.phases.episodes import run_episode
 
 
 def test_compiled_and_stepped_costs_choose_the_same_actions(mountain_car_learned):
-    """The compiled population cost equals the stepped one to rounding, so a controller from
-    the same generator state acts the same either way."""
+    """The compiled population cost equals the stepped one to rounding, on any number of
+    threads, so a controller from the same generator state acts the same every way."""
     plant, task = rompla.make("mountain-car")
-    records = [
-        run_episode(bench._controller(mountain_car_learned, name), plant, task, seconds=4.0)
-        for name in bench.IMPLEMENTATIONS
-    ]
-    np.testing.assert_allclose(records[0].actions, records[1].actions, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(records[0].states, records[1].states, rtol=0, atol=1e-9)
+    records = []
+    for name in bench.IMPLEMENTATIONS:
+        with bench._threads(name):
+            controller = bench._controller(mountain_car_learned, name)
+            records.append(run_episode(controller, plant, task, seconds=4.0))
+    for other in records[1:]:
+        np.testing.assert_allclose(records[0].actions, other.actions, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(records[0].states, other.states, rtol=0, atol=1e-9)
     # And the compiled path is deterministic: the same saved state, the same actions.
     again = run_episode(bench._controller(mountain_car_learned, "compiled"), plant, task, seconds=4)
     np.testing.assert_array_equal(again.actions, records[0].actions)
 
 
-def test_bench_controller_measures_both_implementations(mountain_car_learned):
+def test_bench_controller_measures_every_implementation(mountain_car_learned):
     result = bench.run(runs=(str(mountain_car_learned),), episodes=1, with_cold_start=False)
     (row,) = result["rows"]
     assert row["task"] == "mountain-car"
@@ -34,8 +37,13 @@ def test_bench_controller_measures_both_implementations(mountain_car_learned):
         assert r["steps"] > 0 and 0 < r["median_us"] <= r["p99_us"]
         assert r["real_time_factor"] == pytest.approx(row["dt_ms"] * 1e3 / r["median_us"])
         assert r["success"] in (0.0, 1.0)
-    # Same actions (above), so the same episode: as many steps, the same outcome.
-    assert row["compiled"]["steps"] == row["stepped"]["steps"]
-    assert row["compiled"]["success"] == row["stepped"]["success"]
+        # Same actions (above), so the same episode: as many steps, the same outcome.
+        assert (r["steps"], r["success"]) == (row["compiled"]["steps"], row["compiled"]["success"])
+    assert row["one_thread"]["threads"] == 1
+    assert row["compiled"]["threads"] == numba.config.NUMBA_NUM_THREADS
+    first = row["first_steps"]
+    assert len(first["cold"]["step_s"]) == len(first["warm_up"]["step_s"]) == 5
+    assert "warm_up_s" not in first["cold"] and first["warm_up"]["warm_up_s"] > 0
     table = bench.format_table(result)
-    assert table.count("mountain-car") == 2 and "compiled" in table and "stepped" in table
+    assert table.count("mountain-car") == len(bench.IMPLEMENTATIONS) + 1
+    assert all(name in table for name in bench.IMPLEMENTATIONS)

@@ -2,6 +2,7 @@
 
 from dataclasses import replace
 
+import numba
 import numpy as np
 import pytest
 
@@ -211,11 +212,9 @@ def test_horizon_mode_one_call_per_period_and_deterministic():
     np.testing.assert_array_equal(actions[0], actions[1])
 
 
-@pytest.mark.parametrize("K", [0.0, 0.5])
-def test_the_populations_compiled_cost_is_what_each_plan_stepped_alone_costs(K):
-    """Oracle: each candidate plan stepped through ``predict_next`` on its own, period by period,
-    its eq.-4 stage costs (with and without the active-learning bonus) and rail penalties
-    summed; the one-step cost (no rail) likewise."""
+def _cartpole_population(K: float):
+    """GAL-MPC with horizon 4 x 3 on an LWPR model of the cart-pole's equations, a state near
+    the rail, 24 random plans and their targets."""
     plant, task = rompla.make("cartpole-swingup")
     rng = np.random.default_rng(4)
     states = task.sample(rng, 2000)
@@ -232,6 +231,16 @@ def test_the_populations_compiled_cost_is_what_each_plan_stepped_alone_costs(K):
     state[plant.state_names.index("x")] = 2.2  # near the rail: some plans leave it
     plans = rng.uniform(-10, 10, (24, 4, 1))
     targets = ctl.reference.targets(ctl.reference.select(state))
+    return ctl, state, plans, targets
+
+
+@pytest.mark.parametrize("K", [0.0, 0.5])
+def test_the_populations_compiled_cost_is_what_each_plan_stepped_alone_costs(K):
+    """Oracle: each candidate plan stepped through ``predict_next`` on its own, period by period,
+    its eq.-4 stage costs (with and without the active-learning bonus) and rail penalties
+    summed; the one-step cost (no rail) likewise."""
+    ctl, state, plans, targets = _cartpole_population(K)
+    model, config = ctl.model, ctl.config
     costs, first = ctl.population_cost(state, plans, targets)
     one_costs, one_first = ctl.population_cost(state, plans[:, :1], targets[:1], rail=False)
     rail_hits = 0
@@ -248,6 +257,22 @@ def test_the_populations_compiled_cost_is_what_each_plan_stepped_alone_costs(K):
             total += ctl.cost.stage(x, std, targets[k])[0] + ctl.cost.rail(x)[0]
         assert costs[p] == pytest.approx(total, rel=1e-9, abs=1e-9)
     assert rail_hits > 0  # the rail penalty was exercised
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="one core: one thread")
+def test_the_populations_cost_is_the_same_on_any_number_of_threads():
+    """Each plan's cost is computed alone, whichever thread computes it: bit for bit."""
+    ctl, state, plans, targets = _cartpole_population(0.5)
+    out = []
+    for threads in (1, numba.config.NUMBA_NUM_THREADS):
+        before = numba.get_num_threads()
+        numba.set_num_threads(threads)
+        try:
+            out.append(ctl.population_cost(state, plans, targets))
+        finally:
+            numba.set_num_threads(before)
+    for one, many in zip(*out):
+        np.testing.assert_array_equal(one, many)
 
 
 def test_horizon_mode_tracks_the_reference_ahead():

@@ -228,6 +228,15 @@ def test_the_library_is_saved_and_read_back(tmp_path, mountain_car) -> None:
         c.reset(start)
         assert (c.last_start.kind, c.last_start.reference) == ("reference", 1)
     assert np.array_equal(controller.act(start), loaded.act(start))
+    for c in (controller, loaded):  # the first reference from its start: tracked, not another
+        c.reset(first.states[0])
+        assert (c.last_start.kind, c.last_start.reference) == ("reference", 0)
+        assert np.array_equal(c.reference.states, first.states)
+        c.act(first.states[0])
+        assert not c.episode_diverged
+    # a new controller tracks its first reference too, before any reset
+    fresh = Controller.load(tmp_path / "c")
+    assert np.array_equal(fresh.reference.states, first.states)
 
 
 def test_the_replan_settings_are_read_from_a_file(tmp_path, cartpole) -> None:
@@ -324,3 +333,47 @@ def test_planning_ahead_uses_the_planners_fast_predictions(mountain_car_learned,
     controller._plan_ahead(state)
     assert controller._ahead is not None
     np.testing.assert_allclose(controller._ahead.root, exact, rtol=0, atol=1e-9)
+
+
+def _kernel_signatures() -> dict:
+    """Every compiled variant of every numba kernel of rompla loaded in this process."""
+    import sys
+
+    from numba.core.dispatcher import Dispatcher
+
+    return {
+        (module, name): list(value.signatures)
+        for module, mod in list(sys.modules.items())
+        if module.startswith("rompla.")
+        for name, value in vars(mod).items()
+        if isinstance(value, Dispatcher)
+    }
+
+
+def test_warm_up_loads_what_a_step_needs_and_changes_nothing(mountain_car_learned) -> None:
+    """``warm_up`` steps and re-plans a copy: the controller then acts exactly as one never
+    warmed up, and its steps and re-plans need no compiled kernel it has not loaded.  numba
+    compiles or loads one per type signature, and a read-only array is a type of its own: a
+    task's arrays are read-only, a plant's state and a copied controller's arrays are not."""
+    from rompla.control.controller import load_controller
+
+    warmed, plain = load_controller(mountain_car_learned), load_controller(mountain_car_learned)
+    assert warmed.warm_up() is warmed
+    loaded = _kernel_signatures()
+    # one variant of the population cost for all (here: this run's learning, a loaded
+    # controller, its copy), each compiled once after installation, in ~20 s
+    assert len(loaded["rompla.control._cost_kernels", "population_costs"]) == 1
+    actions = []
+    for controller in (warmed, plain):
+        plant, task = rompla.make(controller.task.name)
+        controller.replan = replace(controller.replan, diverge_tolerance=1e-9)  # re-plans
+        state = task.start  # read-only
+        controller.reset(state)
+        actions.append([])
+        for _ in range(60):
+            actions[-1].append(controller.act(state))
+            state, _ = plant.step(actions[-1][-1])
+        assert controller.episode_diverged and controller.episode_replans
+    assert _kernel_signatures() == loaded
+    np.testing.assert_array_equal(actions[0], actions[1])
+    assert warmed.rng.bit_generator.state == plain.rng.bit_generator.state

@@ -7,10 +7,15 @@ import subprocess
 import sys
 import time
 
+import numba
+import numpy as np
 import pytest
 
+import rompla
 from rompla.cli import main
-from rompla.sweeps.executor import JobError, LocalExecutor, RayExecutor, run_jobs
+from rompla.control.galmpc import GALMPC
+from rompla.learning.model import LWPRModel, TrueModel
+from rompla.sweeps.executor import JobError, LocalExecutor, RayExecutor, map_jobs, run_jobs
 from rompla.sweeps.runner import learn_run, run_sweep
 from rompla.sweeps.spec import load_sweep
 
@@ -94,6 +99,36 @@ def test_a_failing_run_is_reported_and_the_others_finish(sweep_file, tmp_path, j
     assert all(expected in errors[name] for name in failed)
     assert all(r["phase1_iterations"] == 1 for r in result["runs"] if not r["error"])
     assert all(cell["errors"] == 1 for cell in result["cells"].values())
+
+
+def _population_costs(seed: int) -> tuple[np.ndarray, int]:
+    """GAL-MPC's population cost (numba's parallel kernel) of random plans on a small learned
+    mountain-car model, and the threads numba runs it on here."""
+    plant, task = rompla.make("mountain-car")
+    rng = np.random.default_rng(seed)
+    states = task.sample(rng, 300)
+    actions = rng.uniform(-1.0, 1.0, (300, 1))
+    truth = TrueModel.of_plant(plant).predict_next(states, actions)
+    model = LWPRModel.for_task(plant, task).update(states, actions, truth)
+    controller = GALMPC.for_plant(model, plant, task, rng=seed)
+    plans = rng.uniform(-1.0, 1.0, (8, controller.config.horizon_blocks, 1))
+    costs, _ = controller.population_cost(task.start, plans, controller.reference.targets(0))
+    return costs, numba.get_num_threads()
+
+
+def test_a_pool_after_a_parallel_kernel_runs_it_on_the_workers_share_of_the_cores():
+    """GNU OpenMP (numba's parallel kernels where it is found) kills a forked child that runs
+    a parallel kernel once its parent has: the workers start from a clean process.  Each runs
+    its kernels on its share of the cores, and the costs are this process's."""
+    here, _ = _population_costs(0)  # this process has run it now
+    executor = LocalExecutor(2)
+    try:
+        done = map_jobs(executor, [(s, _population_costs, (s,)) for s in (0, 1)], what="costs")
+    finally:
+        executor.close()
+    np.testing.assert_array_equal(done[0][0], here)
+    assert not np.array_equal(done[1][0], here)
+    assert {threads for _, threads in done.values()} == {max(1, (os.cpu_count() or 1) // 2)}
 
 
 def test_a_failed_job_is_retried_once():

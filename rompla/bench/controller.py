@@ -1,30 +1,41 @@
 """``rompla bench controller``: GAL-MPC's time per control step against its control period.
 
 Per task, one learned controller (a ``rompla learn`` run folder, or learned here from scratch
-with seed 0) runs the same seeded episodes with two implementations of its population cost:
+with seed 0) runs the same seeded episodes with three implementations of its population cost:
 
 - ``compiled``, today's: every candidate's rollout through LWPR's local-linear form and eq. 4
-  along it in one compiled call per generation (:mod:`rompla.control._cost_kernels`);
-- ``stepped``, the one before it: the population stepped through ``predict_next`` one control
-  period at a time and costed in NumPy (what any model without a compiled form still gets).
+  along it in one compiled parallel loop per generation (:mod:`rompla.control._cost_kernels`),
+  on numba's threads (every core);
+- ``one_thread``: the same on one thread;
+- ``stepped``, the first: the population stepped through ``predict_next`` one control period at
+  a time and costed in NumPy (what any model without a compiled form still gets).
 
-For each: the wall-clock time of every ``act`` (median, p99), the real-time factor (control
-period / median step) and what the controller achieves at that speed: its success at a force
-noise of a tenth of the action half-range (1 N on the paper's cart-pole), or on a dm_control
-task the suite's own return.  Also the cold start: the time to compile the kernels a learning
-run needs, in a fresh process with an empty numba cache, against the same with the cache warm.
+Each controller is warmed up first (:meth:`~rompla.control.controller.Controller.warm_up`).  For
+each: the wall-clock time of every ``act`` (median, p99), the real-time factor (control period
+/ median step) and what the controller achieves at that speed: its success at a force noise of
+a tenth of the action half-range (1 N on the paper's cart-pole), or on a dm_control task the
+suite's own return.
+
+And the cold start.  The first step in a new process, with numba's cache warm (what every run
+after the first pays): without ``warm_up`` and after it.  And the time to compile the kernels a
+learning run needs, in a fresh process with an empty numba cache (what the first run after
+installing pays), against the same with the cache warm.
 """
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import resource
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from rompla.bench import scoring
@@ -32,9 +43,9 @@ from rompla.control.controller import Controller, load_controller
 from rompla.phases.pipeline import learn
 from rompla.tasks.registry import make
 
-__all__ = ["compile_kernels", "format_table", "run"]
+__all__ = ["compile_kernels", "first_steps", "format_table", "run"]
 
-IMPLEMENTATIONS = ("compiled", "stepped")
+IMPLEMENTATIONS = ("compiled", "one_thread", "stepped")
 TASKS = ("cartpole-swingup", "dmc:cartpole-swingup")
 
 
@@ -44,6 +55,7 @@ class _Stepped:
     def __init__(self, model) -> None:
         self._model = model
         self.state_dim, self.action_dim, self.dt = model.state_dim, model.action_dim, model.dt
+        self.periodic = model.periodic
 
     def predict_next(self, states, actions, *, return_std=False):
         return self._model.predict_next(states, actions, return_std=return_std)
@@ -53,28 +65,79 @@ def _controller(run_dir: Path, implementation: str) -> Controller:
     controller = load_controller(run_dir)
     if implementation == "stepped":
         controller.model = _Stepped(controller.model)
-    return controller
+    return controller.warm_up()
+
+
+@contextlib.contextmanager
+def _threads(implementation: str) -> Iterator[int]:
+    """numba's threads for ``implementation`` (one for ``one_thread``), restored after."""
+    before = numba.get_num_threads()
+    numba.set_num_threads(1 if implementation == "one_thread" else numba.config.NUMBA_NUM_THREADS)
+    try:
+        yield numba.get_num_threads()
+    finally:
+        numba.set_num_threads(before)
 
 
 def measure(run_dir: str | os.PathLike, *, episodes: int, seed: int = 0) -> dict:
-    """Both implementations of the controller in ``run_dir`` over the same episodes."""
+    """Every implementation of the controller in ``run_dir`` over the same episodes, and its
+    first steps in a new process."""
     run_dir = Path(run_dir)
     task_name = load_controller(run_dir).task.name
     dt = make(task_name)[0].dt
     row: dict = {"task": task_name, "run": str(run_dir), "dt_ms": 1e3 * dt}
     for implementation in IMPLEMENTATIONS:
-        timed = scoring.TimedController(_controller(run_dir, implementation))
-        score = scoring.score(timed, task_name, episodes=episodes, seed=seed)
+        with _threads(implementation) as threads:
+            timed = scoring.TimedController(_controller(run_dir, implementation))
+            score = scoring.score(timed, task_name, episodes=episodes, seed=seed)
         steps = np.asarray(timed.step_s)
         median = float(np.median(steps))
         row[implementation] = {
+            "threads": threads,
             "median_us": 1e6 * median,
             "p99_us": 1e6 * float(np.percentile(steps, 99)),
             "real_time_factor": dt / median,
             "steps": int(steps.size),
             **score,
         }
+    row["first_steps"] = {
+        mode: first_steps(run_dir, warm_up=mode == "warm_up") for mode in ("cold", "warm_up")
+    }
     return row
+
+
+_FIRST_STEPS = """
+import json, sys, time
+start = time.perf_counter()
+from rompla.control.controller import load_controller
+from rompla.tasks.registry import make
+controller = load_controller(sys.argv[1])
+plant, task = make(controller.task.name)
+out = {"load_s": time.perf_counter() - start}
+if sys.argv[2] == "1":
+    start = time.perf_counter()
+    controller.warm_up()
+    out["warm_up_s"] = time.perf_counter() - start
+state = plant.reset(task.start)
+controller.reset(state)
+out["step_s"] = []
+for _ in range(int(sys.argv[3])):
+    start = time.perf_counter()
+    action = controller.act(state)
+    out["step_s"].append(time.perf_counter() - start)
+    state, _ = plant.step(action)
+print(json.dumps(out))
+"""
+
+
+def first_steps(run_dir: str | os.PathLike, *, warm_up: bool, steps: int = 5) -> dict:
+    """The first ``steps`` control steps' seconds (``step_s``) of the controller in ``run_dir``
+    in a new process (numba's cache as it is), from its task's start, after
+    :meth:`~rompla.control.controller.Controller.warm_up` (``warm_up_s``) if ``warm_up``; and
+    the seconds to import rompla and load the controller (``load_s``)."""
+    args = [sys.executable, "-c", _FIRST_STEPS, str(run_dir), str(int(warm_up)), str(steps)]
+    done = subprocess.run(args, check=True, capture_output=True, text=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def compile_kernels() -> None:
@@ -158,10 +221,10 @@ def run(
 
 
 def format_table(result: dict) -> str:
-    """One line per task and implementation."""
+    """One line per task and implementation, then each task's first steps."""
     lines = [
-        f"{'task':<22} {'implementation':<15} {'median us':>10} {'p99 us':>9} {'RT factor':>10} "
-        f"{'score':>14}"
+        f"{'task':<22} {'implementation':<15} {'threads':>7} {'median us':>10} {'p99 us':>9} "
+        f"{'RT factor':>10} {'score':>14}"
     ]
     for row in result["rows"]:
         for implementation in IMPLEMENTATIONS:
@@ -171,9 +234,16 @@ def format_table(result: dict) -> str:
             else:
                 score = f"{100 * r['success']:.0f} % at {r['noise']:g}"
             lines.append(
-                f"{row['task']:<22} {implementation:<15} {r['median_us']:>10.0f} "
+                f"{row['task']:<22} {implementation:<15} {r['threads']:>7} {r['median_us']:>10.0f} "
                 f"{r['p99_us']:>9.0f} {r['real_time_factor']:>10.1f} {score:>14}"
             )
+    for row in result["rows"]:
+        cold, warm = row["first_steps"]["cold"], row["first_steps"]["warm_up"]
+        lines.append(
+            f"{row['task']} in a new process: first steps "
+            f"{', '.join(f'{1e3 * s:.1f}' for s in cold['step_s'])} ms; after warm_up "
+            f"({warm['warm_up_s']:.2f} s): {', '.join(f'{1e3 * s:.1f}' for s in warm['step_s'])} ms"
+        )
     cold = result.get("cold_start")
     if cold:
         lines.append(

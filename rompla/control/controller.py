@@ -7,6 +7,7 @@ keeps what it planned for later starts.
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import time
@@ -84,10 +85,12 @@ class Controller(GALMPC):
         )
         self.replan = replan
         self.library = [Reference(self.reference.times, self.reference.states)]
-        self._tracked = 0  # library index of self.reference (-1: the goal alone)
         for ref in library:
             self.track(ref.times, ref.states)  # checks it
             self.library.append(Reference(self.reference.times, self.reference.states))
+        # library index of self.reference (-1: the goal alone, -2: a reference not kept); it
+        # tracks the last reference checked, not the first
+        self._tracked = -2
         self._use(0, 0)
         self.last_start: StartChoice | None = None
         self._ahead: _Ahead | None = None
@@ -158,6 +161,26 @@ class Controller(GALMPC):
                 self._tracked = -2
         choice.plan_s = time.perf_counter() - t0
         self.last_start = choice
+        return self
+
+    def warm_up(self) -> Controller:
+        """Load every compiled kernel a control step can reach; returns ``self``, unchanged.
+
+        In a new process numba loads each kernel from its cache at its first call: most of a
+        second for GAL-MPC's population cost, tens of milliseconds for a re-plan ahead, so
+        the first steps of a control loop would overrun their period.  Call this before the
+        loop.  It steps a copy of the controller from the task's start and re-plans ahead from
+        there, so nothing of this one moves: not its generator, library or episode.
+        """
+        twin = copy.deepcopy(self)
+        start = np.asarray(self.task.start, dtype=float)
+        twin.reset()
+        action = twin.act(start)
+        twin.model.predict_next(start[None], action[None], return_std=True)  # a reset's path
+        if twin.replan is not None and twin.last_plan is not None:
+            twin._plan_ahead(start)
+            if twin._ahead is not None:
+                twin._act_ahead(start)
         return self
 
     def act(self, state: np.ndarray) -> np.ndarray:

@@ -185,10 +185,12 @@ class TrackingCost:
         K: float,
         rail_penalty: float,
     ) -> None:
-        self.task, self.weights, self.d, self.K = task, weights, d, K
+        # Writeable copies: a read-only array is another type to the compiled cost (see
+        # GALMPC.population_cost), and a copied controller's arrays are writeable.
+        self.task, self.weights, self.d, self.K = task, np.array(weights), np.array(d), K
         self.rail_penalty = rail_penalty
-        self.state_low, self.state_high = bounds.state_low, bounds.state_high
-        self._periodic = np.asarray(task.periodic, bool)
+        self.state_low, self.state_high = np.array(bounds.state_low), np.array(bounds.state_high)
+        self._periodic = np.array(task.periodic, bool)
         # The rail is checked on non-periodic, bounded dimensions only.
         self._rail = ~self._periodic & (np.isfinite(self.state_low) | np.isfinite(self.state_high))
 
@@ -478,10 +480,15 @@ class GALMPC:
         if view is not None:
             costs = np.empty(plans.shape[0])
             first = np.empty((plans.shape[0], self.nx))
-            _cost_kernels.population_costs(
-                state, np.ascontiguousarray(plans, dtype=float), blocks, targets, view,
-                self.cost.compiled(rail=rail), costs, first,
-            )  # fmt: skip
+            kernel = (
+                _cost_kernels.population_costs_std
+                if self.cost.K > 0
+                else _cost_kernels.population_costs
+            )
+            # Writeable C arrays always: a read-only array is another type to numba, whose
+            # variant of the kernel would be compiled (and loaded) apart.
+            state, plans, targets = (np.require(a, float, "CW") for a in (state, plans, targets))
+            kernel(state, plans, blocks, targets, view, self.cost.compiled(rail=rail), costs, first)
             return costs, first
         starts = np.broadcast_to(state, (plans.shape[0], self.nx))
         predicted, std = rollout(

@@ -151,6 +151,7 @@ class GeneticOptimizer:
         if not isinstance(config, GeneticConfig):
             raise ValueError(f"config must be a GeneticConfig, got {type(config).__name__}")
         self.lower, self.upper, self.shape = lo, hi, tuple(shape)
+        self._width = hi - lo
         self.config = config
         self._rng = as_rng(rng)
         self.reset()
@@ -205,7 +206,7 @@ class GeneticOptimizer:
             mean = self._check_candidates(np.asarray(mean, float)[None], "mean")[0]
             sigma = cfg.mutation_scale if spread is None else float(spread)
             noise = self._rng.normal(0.0, 1.0, (cfg.population - 1, *self.shape))
-            around = self._reflect(mean + noise * (sigma * (self.upper - self.lower)))
+            around = self._reflect(mean + noise * (sigma * self._width))
             first = np.concatenate([self._clip(mean)[None], around])
         if candidates is not None:
             first[cfg.population - candidates.shape[0] :] = candidates
@@ -303,30 +304,30 @@ class GeneticOptimizer:
         m = n - n_elite
         if m == 0:
             return children
-        ### Selection: tournaments on rank (the lower rank wins)
+        ### Selection: tournaments on rank (the lower rank wins; order[r] holds rank r)
         entrants = rng.integers(0, len(costs), (2, m, cfg.tournament))
-        winners = np.take_along_axis(
-            entrants, np.argmin(rank[entrants], axis=-1)[..., None], axis=-1
-        )[..., 0]
+        winners = order[rank[entrants].min(axis=-1)]
         a, b = parents[winners[0]], parents[winners[1]]
         ### Crossover: blend (BLX-alpha) or uniform, per child with probability crossover_rate
         if cfg.crossover == "blend":
             low, high = np.minimum(a, b), np.maximum(a, b)
             widen = cfg.blend_alpha * (high - low)
-            mixed = rng.uniform(low - widen, high + widen)
+            low, high = low - widen, high + widen
+            # rng.uniform(low, high)'s draw, without its slow path for array bounds.
+            mixed = low + (high - low) * rng.random(a.shape)
         else:
             mixed = np.where(rng.random(a.shape) < 0.5, a, b)
         recombine = (rng.random(m) < cfg.crossover_rate).reshape((m,) + (1,) * len(self.shape))
         kids = np.where(recombine, mixed, a)
         ### Mutation: Gaussian per gene with probability mutation_rate, reflected into the box
         mutate = rng.random(kids.shape) < cfg.mutation_rate
-        noise = rng.normal(0.0, 1.0, kids.shape) * (self._scale * (self.upper - self.lower))
+        noise = rng.standard_normal(kids.shape) * (self._scale * self._width)
         children[n_elite:] = self._reflect(kids + mutate * noise)
         return children
 
     def _reflect(self, x: np.ndarray) -> np.ndarray:
         """Reflect coordinates at the bounds (period 2 * width), so the box is never left."""
-        width = self.upper - self.lower
+        width = self._width
         y = np.mod(x - self.lower, 2.0 * width)
         return self.lower + np.where(y > width, 2.0 * width - y, y)
 

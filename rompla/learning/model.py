@@ -196,7 +196,7 @@ class TrueModel:
         self.state_dim = int(state_dim)
         self.action_dim = int(action_dim)
         self.dt = float(dt)
-        self.periodic = np.asarray(periodic, bool)
+        self.periodic = np.array(periodic, bool)  # writeable: read-only is another numba type
 
     @classmethod
     def cartpole(cls, plant: object) -> TrueModel:
@@ -351,7 +351,7 @@ class LWPRModel:
         self.state_dim = self.state_scale.size
         self.action_dim = self.action_scale.size
         self.dt = float(dt)
-        self.periodic = np.asarray(periodic, bool)
+        self.periodic = np.array(periodic, bool)  # writeable: read-only is another numba type
         self.state_names = tuple(state_names)
         if len(self.state_names) != self.state_dim:
             raise ValueError(

@@ -9,6 +9,7 @@ with it (``shared_disk`` says whether a job may write to the driver's folders it
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
 import os
 import traceback
 from collections import deque
@@ -16,6 +17,8 @@ from collections.abc import Callable, Hashable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
+
+import numba
 
 __all__ = [
     "Executor",
@@ -54,15 +57,25 @@ class LocalExecutor(Executor):
     process when it is submitted (no pool: tracebacks and debuggers work as usual)."""
 
     def __init__(self, workers: int | None = None) -> None:
-        workers = (os.cpu_count() or 1) if workers is None else int(workers)
+        cores = os.cpu_count() or 1
+        workers = cores if workers is None else int(workers)
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.workers = workers
-        self._pool = ProcessPoolExecutor(workers) if workers > 1 else None
+        # The workers share the cores: each runs its compiled kernels on its share of them.
+        self._threads = max(1, cores // workers)
+        self._pool = self._new_pool() if workers > 1 else None
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        # Workers forked from a process that has run numba's parallel kernels on GNU OpenMP
+        # (GAL-MPC's population cost) are killed when they run one: fork a clean server instead.
+        return ProcessPoolExecutor(
+            self.workers, mp_context=multiprocessing.get_context("forkserver")
+        )
 
     def submit(self, fn: Callable, *args: Any) -> Future:
         if self._pool is not None:
-            return self._pool.submit(fn, *args)
+            return self._pool.submit(_with_threads, self._threads, fn, *args)
         future: Future = Future()
         try:
             future.set_result(fn(*args))
@@ -73,7 +86,7 @@ class LocalExecutor(Executor):
     def restart(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = ProcessPoolExecutor(self.workers)
+            self._pool = self._new_pool()
 
     def close(self) -> None:
         if self._pool is not None:
@@ -108,17 +121,24 @@ class RayExecutor(Executor):
                 configure_logging=False,
             )
         self.workers = int(ray.cluster_resources().get("CPU", 1))
-        self._tasks: dict[Callable, Any] = {}
+        self._task: Any = None
 
     def submit(self, fn: Callable, *args: Any) -> Future:
-        task = self._tasks.get(fn)
-        if task is None:
+        if self._task is None:
             # A task that fails is retried by run_jobs, which also reports it; not by Ray.
-            task = self._tasks[fn] = self._ray.remote(num_cpus=1, max_retries=0)(fn)
-        return task.remote(*args).future()
+            self._task = self._ray.remote(num_cpus=1, max_retries=0)(_with_threads)
+        return self._task.remote(1, fn, *args).future()
 
     def close(self) -> None:
         self._ray.shutdown()
+
+
+def _with_threads(threads: int, fn: Callable, *args: Any) -> Any:
+    """``fn(*args)`` in a worker, with numba's parallel kernels (GAL-MPC's population cost) on
+    ``threads`` threads: a worker's default of every core, in every worker, would have the
+    processes fight over the cores."""
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    return fn(*args)
 
 
 def make_executor(*, workers: int | None = None, ray: str | None = None) -> Executor:
