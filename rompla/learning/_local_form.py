@@ -40,7 +40,9 @@ def build(subs: list, n_in: int, *, diag: bool, kernel: int, cutoff: float) -> t
     return (
         offsets,
         np.ascontiguousarray(centres.T),
-        np.ascontiguousarray(np.diagonal(metric, axis1=1, axis2=2).T),
+        # a copy: the diagonal is a read-only view (another numba type), kept by
+        # ascontiguousarray where it is contiguous already (one RF)
+        np.diagonal(metric, axis1=1, axis2=2).T.copy(),
         metric,
         cat("c0"),
         cat("b"),
