@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from concurrent.futures.process import BrokenProcessPool
 
 import numba
 import numpy as np
@@ -129,6 +130,26 @@ def test_a_pool_after_a_parallel_kernel_runs_it_on_the_workers_share_of_the_core
     np.testing.assert_array_equal(done[0][0], here)
     assert not np.array_equal(done[1][0], here)
     assert {threads for _, threads in done.values()} == {max(1, (os.cpu_count() or 1) // 2)}
+
+
+def test_a_job_submitted_to_a_broken_pool_is_lost_not_raised():
+    """A worker died: a job submitted before its death is seen fails as the lost jobs do, so
+    run_jobs restarts the pool instead of the sweep stopping (a race the fork server widened)."""
+    executor = LocalExecutor(2)
+    try:
+        dead = executor.submit(os._exit, 7)
+        with pytest.raises(BrokenProcessPool):
+            dead.result(timeout=120)
+        deadline = time.monotonic() + 60
+        while not executor._pool._broken and time.monotonic() < deadline:  # the pool knows
+            time.sleep(0.01)
+        later = executor.submit(sum, [1])  # does not raise
+        with pytest.raises(BrokenProcessPool):
+            later.result(timeout=120)
+        executor.restart()
+        assert executor.submit(sum, [1, 2]).result(timeout=120) == 3
+    finally:
+        executor.close()
 
 
 def test_a_failed_job_is_retried_once():

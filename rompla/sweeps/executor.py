@@ -75,7 +75,14 @@ class LocalExecutor(Executor):
 
     def submit(self, fn: Callable, *args: Any) -> Future:
         if self._pool is not None:
-            return self._pool.submit(_with_threads, self._threads, fn, *args)
+            try:
+                return self._pool.submit(_with_threads, self._threads, fn, *args)
+            except BrokenProcessPool as err:
+                # A worker died since the last result came: this job's result says so, as
+                # the results of the jobs it took along do (run_jobs then restarts the pool).
+                broken: Future = Future()
+                broken.set_exception(err)
+                return broken
         future: Future = Future()
         try:
             future.set_result(fn(*args))
