@@ -151,7 +151,6 @@ class GeneticOptimizer:
         if not isinstance(config, GeneticConfig):
             raise ValueError(f"config must be a GeneticConfig, got {type(config).__name__}")
         self.lower, self.upper, self.shape = lo, hi, tuple(shape)
-        self._width = hi - lo
         self.config = config
         self._rng = as_rng(rng)
         self.reset()
@@ -206,7 +205,7 @@ class GeneticOptimizer:
             mean = self._check_candidates(np.asarray(mean, float)[None], "mean")[0]
             sigma = cfg.mutation_scale if spread is None else float(spread)
             noise = self._rng.normal(0.0, 1.0, (cfg.population - 1, *self.shape))
-            around = self._reflect(mean + noise * (sigma * self._width))
+            around = self._reflect(mean + noise * (sigma * (self.upper - self.lower)))
             first = np.concatenate([self._clip(mean)[None], around])
         if candidates is not None:
             first[cfg.population - candidates.shape[0] :] = candidates
@@ -321,13 +320,13 @@ class GeneticOptimizer:
         kids = np.where(recombine, mixed, a)
         ### Mutation: Gaussian per gene with probability mutation_rate, reflected into the box
         mutate = rng.random(kids.shape) < cfg.mutation_rate
-        noise = rng.standard_normal(kids.shape) * (self._scale * self._width)
+        noise = rng.standard_normal(kids.shape) * (self._scale * (self.upper - self.lower))
         children[n_elite:] = self._reflect(kids + mutate * noise)
         return children
 
     def _reflect(self, x: np.ndarray) -> np.ndarray:
         """Reflect coordinates at the bounds (period 2 * width), so the box is never left."""
-        width = self._width
+        width = self.upper - self.lower
         y = np.mod(x - self.lower, 2.0 * width)
         return self.lower + np.where(y > width, 2.0 * width - y, y)
 
