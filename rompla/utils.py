@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["as_rng", "check_finite", "wrap_angles"]
+__all__ = ["as_rng", "check_finite", "uniform", "wrap_angles"]
 
 
 def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
@@ -16,6 +16,21 @@ def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
     raise ValueError(
         f"rng must be a numpy Generator, an int seed or None, got {type(rng).__name__}"
     )
+
+
+def uniform(
+    rng: np.random.Generator,
+    low: np.ndarray | float,
+    high: np.ndarray | float,
+    size: int | tuple[int, ...] | None = None,
+) -> np.ndarray:
+    """``rng.uniform(low, high, size)``, the same doubles from the same generator state, without
+    NumPy's path for array bounds, which costs ten times the draw on the planner's small
+    batches (NumPy's own arithmetic: ``low + (high - low) * random()``)."""
+    low, high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
+    if size is None:
+        size = np.broadcast_shapes(low.shape, high.shape)
+    return low + (high - low) * rng.random(size)
 
 
 def check_finite(array: np.ndarray, what: str) -> None:

@@ -1,3 +1,4 @@
+import numba
 import numpy as np
 import pytest
 
@@ -18,6 +19,27 @@ def mountain_car():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture
+def on_one_and_all_threads():
+    """``run(fn)``: ``[fn() on one of numba's threads, fn() on all of them]`` (skips on a
+    machine of one core)."""
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one core: one thread")
+
+    def run(fn):
+        before = numba.get_num_threads()
+        out = []
+        try:
+            for threads in (1, numba.config.NUMBA_NUM_THREADS):
+                numba.set_num_threads(threads)
+                out.append(fn())
+        finally:
+            numba.set_num_threads(before)
+        return out
+
+    return run
 
 
 @pytest.fixture(scope="session")

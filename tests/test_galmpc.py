@@ -2,7 +2,6 @@
 
 from dataclasses import replace
 
-import numba
 import numpy as np
 import pytest
 
@@ -259,20 +258,12 @@ def test_the_populations_compiled_cost_is_what_each_plan_stepped_alone_costs(K):
     assert rail_hits > 0  # the rail penalty was exercised
 
 
-@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="one core: one thread")
-def test_the_populations_cost_is_the_same_on_any_number_of_threads():
+def test_the_populations_cost_is_the_same_on_any_number_of_threads(on_one_and_all_threads):
     """Each plan's cost is computed alone, whichever thread computes it: bit for bit."""
     ctl, state, plans, targets = _cartpole_population(0.5)
-    out = []
-    for threads in (1, numba.config.NUMBA_NUM_THREADS):
-        before = numba.get_num_threads()
-        numba.set_num_threads(threads)
-        try:
-            out.append(ctl.population_cost(state, plans, targets))
-        finally:
-            numba.set_num_threads(before)
-    for one, many in zip(*out):
-        np.testing.assert_array_equal(one, many)
+    one, many = on_one_and_all_threads(lambda: ctl.population_cost(state, plans, targets))
+    for a, b in zip(one, many):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_horizon_mode_tracks_the_reference_ahead():

@@ -132,6 +132,22 @@ def test_fast_predictions_equal_the_models_to_rounding(cartpole, cart_data, stru
     assert fast_predictions(true) is true  # any other model as it is
 
 
+def test_fast_rollouts_are_the_same_on_any_number_of_threads(cart_data, on_one_and_all_threads):
+    """Each branch is rolled out alone, whichever thread takes it: bit for bit, with a number
+    of branches that is no multiple of the threads' chunk."""
+    plant, task, states, actions, nxt = cart_data
+    model = LWPRModel.for_task(plant, task)
+    model.update(states[:800], actions[:800], nxt[:800])
+    rng = np.random.default_rng(3)
+    starts, sequences = task.sample(rng, 61), rng.uniform(-10, 10, (7, 61, 1))
+    fast = fast_predictions(model)
+    one, many = on_one_and_all_threads(lambda: fast.rollout(starts, sequences, return_std=True))
+    for a, b in zip(one, many):
+        np.testing.assert_array_equal(a, b)
+    exact = model.rollout(starts, sequences)
+    np.testing.assert_allclose(one[0], exact, rtol=0, atol=1e-9)
+
+
 def test_a_rollout_of_an_untrained_model_stays_put_knowing_nothing(cartpole):
     plant, task = cartpole
     model = LWPRModel.for_task(plant, task)

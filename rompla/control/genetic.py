@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rompla.utils import as_rng, check_finite
+from rompla.utils import as_rng, check_finite, uniform
 
 __all__ = ["GeneticConfig", "GeneticOptimizer", "OptimizeResult"]
 
@@ -200,7 +200,7 @@ class GeneticOptimizer:
                 f"at most population = {cfg.population} candidates, got {candidates.shape[0]}"
             )
         if mean is None:
-            first = self._rng.uniform(self.lower, self.upper, (cfg.population, *self.shape))
+            first = uniform(self._rng, self.lower, self.upper, (cfg.population, *self.shape))
         else:
             mean = self._check_candidates(np.asarray(mean, float)[None], "mean")[0]
             sigma = cfg.mutation_scale if spread is None else float(spread)
@@ -312,8 +312,7 @@ class GeneticOptimizer:
             low, high = np.minimum(a, b), np.maximum(a, b)
             widen = cfg.blend_alpha * (high - low)
             low, high = low - widen, high + widen
-            # rng.uniform(low, high)'s draw, without its slow path for array bounds.
-            mixed = low + (high - low) * rng.random(a.shape)
+            mixed = uniform(rng, low, high)
         else:
             mixed = np.where(rng.random(a.shape) < 0.5, a, b)
         recombine = (rng.random(m) < cfg.crossover_rate).reshape((m,) + (1,) * len(self.shape))

@@ -77,7 +77,7 @@ class ReplanConfig:
             (None: the controller's whole horizon plan).
         lead_batches: batches of expansions (``planner.batch_size`` each) grown per control
             period of the lead: a fixed share, so that the same seed gives the same run on any
-            machine (3 x 16 nodes take about 10 ms with LWPR's fast predictions here).
+            machine (3 x 16 nodes took a median of 4.8 ms with the main job's controller here).
         step_budget_s: instead of ``lead_batches``, the wall clock a control step of the lead
             may take, s: anytime slices for a real robot, which then depend on the machine.
         max_replans: re-plans during one episode at most.

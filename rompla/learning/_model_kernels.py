@@ -13,13 +13,14 @@ A model reaches the kernels as one tuple, ``LWPRModel.compiled()``::
 (see :func:`step`), ``prediction`` being LWPR's state ``(subs, n_rfs, flags, cutoff)`` for
 :func:`step`, bit for bit ``predict_next``, or its local-linear form (:mod:`._local_form`) for
 :func:`local_period`, equal up to rounding and several times faster: what GAL-MPC's cost
-(:mod:`rompla.control._cost_kernels`) and re-planning (:func:`local_rollout`) step with.
+(:mod:`rompla.control._cost_kernels`) and Blind-RRT, in phase 1 and re-planning
+(:func:`local_rollout`), step with.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from rompla.learning import _local_form
 from rompla.learning._lwpr_kernels import F_DIAG, F_KERNEL, _predict_row, _q_limit
@@ -148,30 +149,36 @@ def local_period(
     integrate(x, kinematic, dt, periodic, cap, want_std, nxt, std)
 
 
-@njit(cache=True)
+# Branches a thread of :func:`local_rollout` takes at a time, with one workspace.
+CHUNK = 8
+
+
+@njit(cache=True, parallel=True)
 def local_rollout(states, actions, model, want_std, out, out_std):
     """:func:`rollout` through ``model`` with its local-linear form
-    (``LWPRModel.compiled(local=True)``)."""
+    (``LWPRModel.compiled(local=True)``), the branches in parallel on numba's threads: each
+    branch is computed alone, so the result is the same on any number of threads."""
     inputs, learned, kinematic, dt, periodic, norm_in, norm_out, cap, form = model
     T, N, _ = actions.shape
     nx = states.shape[1]
-    ws = _local_form.workspace(form)
-    xn = np.empty(norm_in.size)
-    x = np.empty(nx)
-    nxt = np.empty(nx)
-    std = np.zeros(nx)
-    for i in range(N):
-        for j in range(nx):
-            nxt[j] = states[i, j]
-        for t in range(T):
+    for chunk in prange((N + CHUNK - 1) // CHUNK):
+        ws = _local_form.workspace(form)
+        xn = np.empty(norm_in.size)
+        x = np.empty(nx)
+        nxt = np.empty(nx)
+        std = np.zeros(nx)
+        for i in range(chunk * CHUNK, min(N, (chunk + 1) * CHUNK)):
             for j in range(nx):
-                x[j] = nxt[j]
-            local_period(
-                x, actions[t, i], inputs, learned, kinematic, dt, periodic, norm_in, norm_out,
-                cap, form, want_std, ws, xn, nxt, std,
-            )  # fmt: skip
-            for j in range(nx):
-                out[t, i, j] = nxt[j]
-                if want_std:
-                    out_std[t, i, j] = std[j]
+                nxt[j] = states[i, j]
+            for t in range(T):
+                for j in range(nx):
+                    x[j] = nxt[j]
+                local_period(
+                    x, actions[t, i], inputs, learned, kinematic, dt, periodic, norm_in,
+                    norm_out, cap, form, want_std, ws, xn, nxt, std,
+                )  # fmt: skip
+                for j in range(nx):
+                    out[t, i, j] = nxt[j]
+                    if want_std:
+                        out_std[t, i, j] = std[j]
     return out, out_std

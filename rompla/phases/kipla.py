@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from rompla.learning.data import TransitionBuffer, learn_from_run
-from rompla.learning.model import ForwardModel, LWPRModel, model_size
+from rompla.learning.model import ForwardModel, LWPRModel, fast_predictions, model_size
 from rompla.persistence import load_checkpoint, save_checkpoint
 from rompla.planning.blind_rrt import BlindRRT, BlindRRTConfig, PlanResult
 from rompla.plants.base import Plant
@@ -225,8 +225,14 @@ class KiPLA:
         return record
 
     def _plan(self) -> PlanResult:
+        # LWPR's local-linear form: equal to its own prediction up to rounding, and the trees
+        # grow twice as fast, planning being most of phase 1's wall clock.
         planner = BlindRRT.for_plant(
-            self.model, self.plant, self.plan_task, config=self.config.planner, rng=self.rng
+            fast_predictions(self.model),
+            self.plant,
+            self.plan_task,
+            config=self.config.planner,
+            rng=self.rng,
         )
         plans = [planner.plan(self.task.start) for _ in range(self.config.plans_per_iteration)]
         return min(plans, key=self._plan_rank)

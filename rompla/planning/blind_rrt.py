@@ -21,7 +21,7 @@ from rompla.learning.model import ForwardModel, predict_held
 from rompla.planning.nearest import NearestIndex
 from rompla.plants.base import Bounds, Plant
 from rompla.tasks.task import Task
-from rompla.utils import as_rng, check_finite, wrap_angles
+from rompla.utils import as_rng, check_finite, uniform, wrap_angles
 
 __all__ = ["BlindRRT", "BlindRRTConfig", "Growth", "PlanResult", "PlannerProgress", "Tree"]
 
@@ -379,8 +379,8 @@ class Growth:
         targets = task.sample(rng, n_expand)
         to_goal = rng.random(n_expand) < cfg.goal_bias
         if cfg.goal_region:
-            offsets = rng.uniform(
-                -task.tolerance, task.tolerance, (int(to_goal.sum()), task.state_dim)
+            offsets = uniform(
+                rng, -task.tolerance, task.tolerance, (int(to_goal.sum()), task.state_dim)
             )
             targets[to_goal] = wrap_angles(task.goal + offsets, task.periodic)
         else:
@@ -389,7 +389,7 @@ class Growth:
         holds = cfg.holds
         hold = holds[0] if len(holds) == 1 else int(holds[rng.integers(len(holds))])
         bounds = planner.bounds
-        actions = rng.uniform(bounds.action_low, bounds.action_high, (n_expand * c, nu))
+        actions = uniform(rng, bounds.action_low, bounds.action_high, (n_expand * c, nu))
         traj = predict_held(model, np.repeat(self.states[nodes], c, axis=0), actions, hold)
         # A branch counts up to its first invalid state; the goal may be met before that.
         valid_prefix = np.logical_and.accumulate(planner.bounds.contains(traj), axis=0)

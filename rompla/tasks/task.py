@@ -6,7 +6,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from rompla.utils import as_rng, check_finite, wrap_angles
+from rompla.utils import as_rng, check_finite, uniform, wrap_angles
 
 __all__ = ["Hold", "Task"]
 
@@ -172,10 +172,7 @@ class Task:
     def sample(self, rng: np.random.Generator | int | None, n: int | None = None) -> np.ndarray:
         """Uniform states in the sampling box; shape (nx,) or (n, nx)."""
         size = None if n is None else (n, self.state_dim)
-        low, high = self.sample_low, self.sample_high
-        if size is None:
-            return as_rng(rng).uniform(low, high)
-        return as_rng(rng).uniform(low, high, size)
+        return uniform(as_rng(rng), self.sample_low, self.sample_high, size)
 
     def to_dict(self) -> dict[str, object]:
         """All fields, JSON-ready; :meth:`from_dict` inverts it."""
