@@ -142,32 +142,40 @@ def test_phase2_learns_from_every_episode():
     assert learner.real_interaction_s == pytest.approx(steps * plant.dt)
 
 
+def _cut_reference_episode(learned, fraction, lag):
+    """One learning episode of the learned mountain-car controller given the first
+    ``fraction`` of its reference, under the goal-lag bound ``lag``."""
+    cut = int(len(learned.reference_times) * fraction)
+    plant, task = rompla.make("mountain-car")
+    controller = Controller(
+        copy.deepcopy(learned.model),  # each episode learns into its own copy
+        task,
+        learned.reference_times[:cut],
+        learned.reference_states[:cut],
+        config=learned.config,
+        rng=0,
+        bounds=learned.bounds,
+    )
+    config = Phase2Config(max_episodes=1, episode_seconds=200.0, max_goal_lag=lag)
+    learner = ClosedLoopLearner(plant, task, controller, config=config, rng=0)
+    return learner.episode(), learner.last_record, learned.reference_times[cut - 1]
+
+
 def test_a_late_goal_is_no_success_under_a_lag_bound(mountain_car_run):
     out, _ = mountain_car_run
     learned = load_controller(out)
-    # Half the learned reference: the controller then reaches the flag after it ends.
-    half = len(learned.reference_times) // 2
-    runs = {}
-    for lag in (None, 0.0, 1e6):
-        plant, task = rompla.make("mountain-car")
-        controller = Controller(
-            copy.deepcopy(learned.model),  # each episode learns into its own copy
-            task,
-            learned.reference_times[:half],
-            learned.reference_states[:half],
-            config=learned.config,
-            rng=0,
-            bounds=learned.bounds,
-        )
-        config = Phase2Config(max_episodes=1, episode_seconds=200.0, max_goal_lag=lag)
-        learner = ClosedLoopLearner(plant, task, controller, config=config, rng=0)
-        runs[lag] = (learner.episode(), learner.last_record)
-    episode, record = runs[None]
+    # A cut reference: the controller then reaches the flag after it ends.  How much of it
+    # a controller needs to get there at all depends on how well it learned.
+    for fraction in (0.5, 0.625, 0.75, 0.875):
+        episode, record, end = _cut_reference_episode(learned, fraction, None)
+        if record.success:
+            break
     assert episode.success and record.success
-    assert record.goal_time > learned.reference_times[half - 1]
-    assert runs[0.0][1].goal_time == record.goal_time  # the same episode, seed for seed
-    assert not runs[0.0][0].success
-    assert runs[1e6][0].success
+    assert record.goal_time > end
+    bound, ample = (_cut_reference_episode(learned, fraction, lag) for lag in (0.0, 1e6))
+    assert bound[1].goal_time == record.goal_time  # the same episode, seed for seed
+    assert not bound[0].success
+    assert ample[0].success
 
 
 def test_solved_needs_stable_successes():

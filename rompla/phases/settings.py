@@ -170,7 +170,10 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             # Three stable successes in a row.  Two passed controllers that then held 96-98 %
             # at 1 N; five spent 50 s of balancing for nothing more.  Twenty
             # noisy episodes in the learned model on top of two or three (imagined_episodes)
-            # never disagreed with the real ones on the tuning seeds, so they are off.
+            # never disagreed with the real ones on the tuning seeds, so they are off.  One
+            # real success confirmed by them instead saved 20 s of interaction on each of
+            # seeds 10-12, but the model vouched for a controller that then held 86 % (seed
+            # 12; 100 % after three real successes): it judges its own controller kindly.
             stable_episodes=3,
             # Tracking MSEs that differ by less than half the phase-1 match tolerance, squared,
             # differ by noise: without it, episodes that end at the mountain car's flag (MSEs
