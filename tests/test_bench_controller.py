@@ -39,6 +39,11 @@ def test_bench_controller_measures_every_implementation(mountain_car_learned):
         assert r["success"] in (0.0, 1.0)
         # Same actions (above), so the same episode: as many steps, the same outcome.
         assert (r["steps"], r["success"]) == (row["compiled"]["steps"], row["compiled"]["success"])
+        assert 0 <= r["lead_steps"] == row["compiled"]["lead_steps"] < r["steps"]
+        if r["lead_steps"] == 0:  # every step tracked
+            assert r["lead_median_us"] is None and r["tracking_p99_us"] == r["p99_us"]
+        else:
+            assert r["lead_median_us"] > 0
     assert row["one_thread"]["threads"] == 1
     assert row["compiled"]["threads"] == numba.config.NUMBA_NUM_THREADS
     first = row["first_steps"]

@@ -296,15 +296,18 @@ def test_a_diverged_episode_replans_ahead_and_reaches_the_goal(cartpole) -> None
     np.testing.assert_array_equal(action, committed[0])
     twin = copy.deepcopy(controller)  # a copy mid-re-plan (a bench's learning curve makes one)
     np.testing.assert_array_equal(twin.act(state), committed[1])
-    states = [state]
+    states, leads = [state], []
     for t in range(1, 400):
         state, valid = plant.step(action)
         assert valid
         states.append(state)
+        leads.append(controller.planning_ahead)
         action = controller.act(state)
         if t < len(committed):  # the lead: the committed actions, open loop
             np.testing.assert_array_equal(action, committed[t])
     assert len(controller.episode_replans) == 1 and controller.episode_replans[0].reached_goal
+    # the lead's steps (periods 1-49 of the plan), then the reference's end of the lead
+    assert leads == [True] * (len(committed) - 1) + [False] * (len(leads) - len(committed) + 1)
     assert len(controller.library) == 2  # the new reference, kept
     tail = np.array(states[-50:])
     assert np.all(task.is_goal(tail[-1:])) and np.all(task.holds(tail))

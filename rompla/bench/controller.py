@@ -12,9 +12,11 @@ with seed 0) runs the same seeded episodes with three implementations of its pop
 
 Each controller is warmed up first (:meth:`~rompla.control.controller.Controller.warm_up`).  For
 each: the wall-clock time of every ``act`` (median, p99), the real-time factor (control period
-/ median step) and what the controller achieves at that speed: its success at a force noise of
-a tenth of the action half-range (1 N on the paper's cart-pole), or on a dm_control task the
-suite's own return.
+/ median step), the p99 of the tracking steps alone and the steps of re-plans' leads apart
+(:attr:`~rompla.control.controller.Controller.planning_ahead`: a committed action and a tree
+grown by a fixed share, which set the p99) and what the controller achieves at that speed: its
+success at a force noise of a tenth of the action half-range (1 N on the paper's cart-pole), or
+on a dm_control task the suite's own return.
 
 And the cold start.  The first step in a new process, with numba's cache warm (what every run
 after the first pays): without ``warm_up`` and after it.  And the time to compile the kernels a
@@ -90,7 +92,7 @@ def measure(run_dir: str | os.PathLike, *, episodes: int, seed: int = 0) -> dict
         with _threads(implementation) as threads:
             timed = scoring.TimedController(_controller(run_dir, implementation))
             score = scoring.score(timed, task_name, episodes=episodes, seed=seed)
-        steps = np.asarray(timed.step_s)
+        steps, lead = np.asarray(timed.step_s), np.asarray(timed.lead, bool)
         median = float(np.median(steps))
         row[implementation] = {
             "threads": threads,
@@ -98,12 +100,24 @@ def measure(run_dir: str | os.PathLike, *, episodes: int, seed: int = 0) -> dict
             "p99_us": 1e6 * float(np.percentile(steps, 99)),
             "real_time_factor": dt / median,
             "steps": int(steps.size),
+            **_split(steps, lead),
             **score,
         }
     row["first_steps"] = {
         mode: first_steps(run_dir, warm_up=mode == "warm_up") for mode in ("cold", "warm_up")
     }
     return row
+
+
+def _split(steps: np.ndarray, lead: np.ndarray) -> dict:
+    """The steps of re-plans' leads (committed actions, a tree growing) apart from the others
+    (GAL-MPC tracking), whose p99 is the controller's own."""
+    lead_median = 1e6 * float(np.median(steps[lead])) if lead.any() else None
+    return {
+        "lead_steps": int(lead.sum()),
+        "lead_median_us": lead_median,
+        "tracking_p99_us": 1e6 * float(np.percentile(steps[~lead], 99)),
+    }
 
 
 _FIRST_STEPS = """
@@ -224,7 +238,8 @@ def format_table(result: dict) -> str:
     """One line per task and implementation, then each task's first steps."""
     lines = [
         f"{'task':<22} {'implementation':<15} {'threads':>7} {'median us':>10} {'p99 us':>9} "
-        f"{'RT factor':>10} {'score':>14}"
+        f"{'RT factor':>10} {'score':>14} {'tracking p99 us':>16} {'lead steps':>10} "
+        f"{'lead median us':>15}"
     ]
     for row in result["rows"]:
         for implementation in IMPLEMENTATIONS:
@@ -233,9 +248,11 @@ def format_table(result: dict) -> str:
                 score = f"return {r['suite_return']:.0f}"
             else:
                 score = f"{100 * r['success']:.0f} % at {r['noise']:g}"
+            lead = "-" if r["lead_median_us"] is None else f"{r['lead_median_us']:.0f}"
             lines.append(
                 f"{row['task']:<22} {implementation:<15} {r['threads']:>7} {r['median_us']:>10.0f} "
-                f"{r['p99_us']:>9.0f} {r['real_time_factor']:>10.1f} {score:>14}"
+                f"{r['p99_us']:>9.0f} {r['real_time_factor']:>10.1f} {score:>14} "
+                f"{r['tracking_p99_us']:>16.0f} {r['lead_steps']:>10} {lead:>15}"
             )
     for row in result["rows"]:
         cold, warm = row["first_steps"]["cold"], row["first_steps"]["warm_up"]

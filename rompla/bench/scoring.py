@@ -16,12 +16,14 @@ __all__ = ["TimedController", "score"]
 
 
 class TimedController:
-    """A controller whose every ``act`` is timed (wall clock, s, in ``step_s``); everything
-    else is the controller's own."""
+    """A controller whose every ``act`` is timed (wall clock, s, in ``step_s``), with whether
+    it was a step of a re-plan's lead (``lead``, :attr:`Controller.planning_ahead`);
+    everything else is the controller's own."""
 
     def __init__(self, controller: object) -> None:
         self.controller = controller
         self.step_s: list[float] = []
+        self.lead: list[bool] = []
 
     def __getattr__(self, name: str) -> object:
         if name.startswith("__") or name == "controller":  # copy and pickle probe a
@@ -32,6 +34,7 @@ class TimedController:
         self.controller.reset(state)
 
     def act(self, state: np.ndarray) -> np.ndarray:
+        self.lead.append(bool(getattr(self.controller, "planning_ahead", False)))
         start = time.perf_counter()
         action = self.controller.act(state)
         self.step_s.append(time.perf_counter() - start)

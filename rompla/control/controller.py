@@ -183,6 +183,12 @@ class Controller(GALMPC):
                 twin._act_ahead(start)
         return self
 
+    @property
+    def planning_ahead(self) -> bool:
+        """Whether the next :meth:`act` is a step of a re-plan's lead: the committed action,
+        and the tree grown by ``replan.lead_batches`` (or ``step_budget_s``)."""
+        return self._ahead is not None and bool(self._ahead.actions)
+
     def act(self, state: np.ndarray) -> np.ndarray:
         """The action (nu,) for ``state`` (nx,); re-plans ahead when tracking has diverged
         (:mod:`rompla.control.replanning`)."""
