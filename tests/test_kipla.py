@@ -235,3 +235,23 @@ def test_bad_config():
         KiPLAConfig(plan_selection="luckiest")
     with pytest.raises(ValueError):
         BlindRRTConfig(n_candidates=0)
+
+
+def test_phase_1_plans_on_the_models_local_linear_form(monkeypatch):
+    """The trees grow on LWPR's local-linear form (twice as fast); the plan executed is the
+    model's prediction to rounding: replayed through the exact model, the same states."""
+    kipla = _new(seed=0, max_iterations=3)
+    kipla.iteration()  # an untrained model: random pushes, then data
+    asked = []
+    original = LWPRModel.rollout
+
+    def recorded(self, states, actions, *, return_std=False, local=False):
+        asked.append(local)
+        return original(self, states, actions, return_std=return_std, local=local)
+
+    monkeypatch.setattr(LWPRModel, "rollout", recorded)
+    plan = kipla._plan()
+    assert asked and all(asked) and len(plan.actions) > 0  # every rollout of the five trees
+    monkeypatch.setattr(LWPRModel, "rollout", original)
+    exact = rompla.learning.model.rollout(kipla.model, plan.states[:1], plan.actions[:, None])
+    np.testing.assert_allclose(exact[:, 0], plan.states[1:], rtol=0, atol=1e-8)
