@@ -56,11 +56,12 @@ def test_pipeline_learns_the_mountain_car(mountain_car_run):
     assert summary["real_interaction_s"] == pytest.approx(
         summary["phase1_real_interaction_s"] + summary["phase2_real_interaction_s"]
     )
-    # the learned controller, reloaded, drives the real car to the flag
+    # the learned controller, reloaded, drives the real car to the flag (the task asks nothing
+    # after it: the episode is decided there)
     controller = load_controller(out)
     plant, task = rompla.make("mountain-car")
-    record = rompla.run_episode(controller, plant, task, seconds=200.0)
-    assert record.reached_goal and task.is_goal(record.states[record.states.shape[0] - 1])
+    record = rompla.run_episode(controller, plant, task, seconds=200.0, until_decided=True)
+    assert record.success and task.is_goal(record.states[record.states.shape[0] - 1])
 
 
 def test_reference_is_the_smoothed_phase1_run(mountain_car_run):

@@ -73,6 +73,37 @@ def test_a_plan_that_execution_does_not_follow_is_no_success():
     assert not record.success and record.divergence > kipla.config.match_tolerance
 
 
+def test_a_matched_execution_that_stops_short_of_the_goal_is_finished_from_where_it_ended():
+    """A model of a slightly stronger car plans to the flag; the real car follows the plan
+    closely but stops short of it.  Finishing plans on from there, and the plant goes on."""
+    model_plant = MountainCarPlant(MountainCarParams(power=0.00153))
+    records = {}
+    for finishes in (0, 2):
+        plant, task = rompla.make("mountain-car")
+        kipla = KiPLA(
+            plant,
+            task,
+            TrueModel.of_plant(model_plant),
+            config=_config(max_iterations=1, finishes=finishes),
+            rng=0,
+        )
+        records[finishes] = kipla.iteration()
+    short, finished = records[0], records[2]
+    assert short.plan_reached_goal and short.divergence <= kipla.config.match_tolerance
+    assert not short.executed_in_goal and not short.success and short.finishes == 0
+    assert finished.success and 1 <= finished.finishes <= 2
+    assert finished.executed_steps > short.executed_steps
+    assert finished.real_interaction_s == pytest.approx(finished.executed_steps * plant.dt)
+    # one continuous run from the start: the joined actions, replayed open loop on a fresh
+    # plant, give the joined states and reach the flag
+    fresh, _ = rompla.make("mountain-car")
+    replay = execute_open_loop(fresh, task.start, kipla.last_plan.actions)
+    np.testing.assert_allclose(replay.states, kipla.last_execution.states, atol=1e-12)
+    assert task.is_goal(replay.states[-1])
+    assert len(kipla.last_plan.states) == len(kipla.last_execution.states)
+    assert len(kipla.data) == finished.executed_steps
+
+
 def test_several_plans_per_iteration_execute_the_shortest():
     plant, task = rompla.make("mountain-car")
     model = TrueModel.of_plant(plant)
@@ -233,6 +264,8 @@ def test_bad_config():
         KiPLAConfig(plans_per_iteration=0)
     with pytest.raises(ValueError, match="plan_selection"):
         KiPLAConfig(plan_selection="luckiest")
+    with pytest.raises(ValueError, match="finishes"):
+        KiPLAConfig(finishes=-1)
     with pytest.raises(ValueError):
         BlindRRTConfig(n_candidates=0)
 

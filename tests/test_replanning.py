@@ -13,27 +13,30 @@ from rompla.learning.model import TrueModel, rollout
 from rompla.phases.settings import derive_settings, load_settings
 
 
-def _true_controller(plant, task, *, seed=0, replan=None, regulate=True):
+def _true_controller(plant, task, *, seed=0, replan=None, regulate=True, generations=None):
     """GAL-MPC on the true model, tracking a true-model plan from the task's start; without
     ``regulate`` it regulates only inside the goal region (else, on the true model, GAL-MPC
-    alone goes for the goal from most starts, and nothing is planned)."""
+    alone goes for the goal from most starts, and nothing is planned); ``generations`` of its
+    GA per step instead of the derived settings'."""
     settings = derive_settings(plant, task)
     replan = replan or settings.phase2.replan
+    mpc = settings.phase2.mpc
+    if generations is not None:
+        mpc = replace(mpc, horizon_ga=replace(mpc.horizon_ga, max_generations=generations))
     if not regulate:
         replan = replace(replan, regulate_periods=0)
     # the cart-pole's equations compiled: GAL-MPC steps them far faster than MuJoCo's rollout
     model = TrueModel.cartpole(plant) if "theta" in plant.state_names else None
     # the first reference planned, not regulated to: a plan's first reference
     controller = Controller.for_plant(
-        model, plant, task, config=settings.phase2.mpc, rng=seed,
-        replan=replace(replan, regulate_periods=0),
-    )  # fmt: skip
+        model, plant, task, config=mpc, rng=seed, replan=replace(replan, regulate_periods=0)
+    )
     controller.reset(task.start)
     assert controller.last_start.kind == "plan", controller.last_start
     first = controller.library[-1]
     return Controller.for_plant(
         controller.model, plant, task, first.times, first.states,
-        config=settings.phase2.mpc, rng=seed, replan=replan,
+        config=mpc, rng=seed, replan=replan,
     )  # fmt: skip
 
 
@@ -278,9 +281,11 @@ def test_true_model_plans_are_reproducible(mountain_car) -> None:
 
 def test_a_diverged_episode_replans_ahead_and_reaches_the_goal(cartpole) -> None:
     """The state is knocked far off the reference mid-episode: the controller commits to its
-    horizon plan's next actions, plans from where they lead, and tracks the new reference."""
+    horizon plan's next actions, plans from where they lead, and tracks the new reference.
+    One GA generation per step: with the derived three, GAL-MPC on the true model swung the
+    pole up again by itself, although no tree reached the goal in its lead."""
     plant, task = cartpole
-    controller = _true_controller(plant, task, regulate=False)
+    controller = _true_controller(plant, task, regulate=False, generations=1)
     controller.replan = replace(controller.replan, diverge_tolerance=0.45, lead_batches=5)
     state = plant.reset(task.start)
     controller.reset(state)

@@ -161,12 +161,12 @@ def test_settings_files_round_trip_and_name_bad_fields(tmp_path):
     toml = tmp_path / "s.toml"
     toml.write_text(
         "[kipla]\nmax_iterations = 7\n[kipla.planner]\nhold_steps = [2, 3]\n"
-        "[phase2.mpc.horizon_ga]\nmax_generations = 3\n"
+        "[phase2.mpc.horizon_ga]\nmax_generations = 2\n"
         '[structure]\ninputs = ["theta"]\nkinematic = [["x", "x_dot"]]\n'
     )
     loaded = load_settings(toml)
     assert loaded.kipla.max_iterations == 7 and loaded.kipla.planner.hold_steps == (2, 3)
-    assert loaded.phase2.mpc.horizon_ga.max_generations == 3
+    assert loaded.phase2.mpc.horizon_ga.max_generations == 2
     assert loaded.structure.kinematic == (("x", "x_dot"),)
     for text, match in [
         (

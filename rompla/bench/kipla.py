@@ -32,6 +32,7 @@ def run_seed(
     kipla.run()
     wall = time.perf_counter() - start
     planning = [r.planning_s for r in kipla.history]
+    tolerance = config.match_tolerance
     return {
         "seed": seed,
         "success": kipla.solved,
@@ -40,6 +41,13 @@ def run_seed(
         "wall_s": wall,
         "planning_s_per_iteration": float(np.mean(planning)),
         "final_rfs": model_size(kipla.model),
+        # where the iterations went: near misses finished from where they ended, and matched
+        # executions left outside the goal region (see KiPLAConfig.finishes)
+        "finished": sum(r.finishes > 0 for r in kipla.history),
+        "missed": sum(
+            r.plan_reached_goal and r.divergence <= tolerance and not r.executed_in_goal
+            for r in kipla.history
+        ),
     }
 
 
@@ -89,6 +97,8 @@ def run(
                     "wall_s",
                     "planning_s_per_iteration",
                     "final_rfs",
+                    "finished",
+                    "missed",
                 )
             },
         }
@@ -106,6 +116,8 @@ def format_table(result: dict) -> str:
         ("wall s", 8),
         ("plan s/it", 10),
         ("RFs", 6),
+        ("fin", 4),
+        ("miss", 5),
     )
     head = " ".join(f"{name:>{width}}" for name, width in columns)
     for name, variant in result["variants"].items():
@@ -119,6 +131,7 @@ def format_table(result: dict) -> str:
             lines.append(
                 f"{r['seed']!s:>6} {ok:>3} {r['iterations']:>6.0f} {r['real_interaction_s']:>8.1f} "
                 f"{r['wall_s']:>8.1f} {r['planning_s_per_iteration']:>10.2f} {r['final_rfs']:>6.0f}"
+                f" {r['finished']:>4.0f} {r['missed']:>5.0f}"
             )
         lines.append("")
     lines.append(f"{result['wall_s']:.0f} s wall clock in all, {result['workers']} worker(s)")

@@ -6,6 +6,13 @@ every valid transition to the model and records what happened.  Learning is fini
 plan reaches the goal in the model, the execution ends in the goal region too, and the executed
 trajectory matches the planned one.  Exploration is not explicit: it is what executing an
 immature model's plans does (paper, section V-A).
+
+An execution that matches its plan but ends just outside the goal region (the plan ends on the
+region's edge, and a matched execution may be off by the match tolerance) can be *finished*
+(:attr:`KiPLAConfig.finishes`): the model, taught the run, plans again from where the plant
+stands, and the plant goes on from there open loop.  Plan and execution are then the two joined:
+one continuous run from the start, executed open loop as planned, which must match and reach
+the goal as any other.  A whole iteration from the start would cost the swing-up again.
 """
 
 from __future__ import annotations
@@ -61,6 +68,9 @@ class KiPLAConfig:
             along which the model's confidence widths, in the task metric, sum to the least:
             short, and through where the model has data, so the likeliest to execute as
             planned.
+        finishes: plans from where a matched execution ended outside the goal region, each
+            executed on from there, tried before the next iteration (0: the paper's loop; see
+            the module docstring).
         planner: Blind-RRT options.
     """
 
@@ -70,6 +80,7 @@ class KiPLAConfig:
     plan_goal_scale: float = 1.0
     plans_per_iteration: int = 1
     plan_selection: str = "shortest"
+    finishes: int = 0
     planner: BlindRRTConfig = field(default_factory=BlindRRTConfig)
 
     def __post_init__(self) -> None:
@@ -81,6 +92,8 @@ class KiPLAConfig:
             raise ValueError(f"replay_passes must be >= 0, got {self.replay_passes}")
         if self.plans_per_iteration < 1:
             raise ValueError(f"plans_per_iteration must be >= 1, got {self.plans_per_iteration}")
+        if int(self.finishes) != self.finishes or self.finishes < 0:
+            raise ValueError(f"finishes must be an integer >= 0, got {self.finishes!r}")
         if self.plan_selection not in PLAN_SELECTIONS:
             raise ValueError(
                 f"plan_selection must be one of {PLAN_SELECTIONS}, got {self.plan_selection!r}"
@@ -103,10 +116,15 @@ class Execution:
         return len(self.actions)
 
 
-def execute_open_loop(plant: Plant, start: np.ndarray, actions: np.ndarray) -> Execution:
+def execute_open_loop(
+    plant: Plant, start: np.ndarray, actions: np.ndarray, *, reset: bool = True
+) -> Execution:
     """Apply ``actions`` (T, nu) from ``start`` until they end, the plant becomes invalid or
-    it ends the run by itself (``plant.ended``, e.g. an environment terminated at its goal)."""
-    states = [plant.reset(start)]
+    it ends the run by itself (``plant.ended``, e.g. an environment terminated at its goal).
+
+    With ``reset=False`` the plant goes on from where it stands, ``start`` being the state it
+    last reported."""
+    states = [plant.reset(start) if reset else np.asarray(start, dtype=float)]
     valid = True
     for action in actions:
         state, valid = plant.step(action)
@@ -135,6 +153,7 @@ class IterationRecord:
     learning_s: float
     tree_nodes: int
     model_rfs: int
+    finishes: int = 0  # plans executed on from where a matched execution ended (see finishes)
 
 
 IterationCallback = Callable[["KiPLA", IterationRecord, PlanResult, Execution], None]
@@ -214,8 +233,21 @@ class KiPLA:
         start_learn = time.perf_counter()
         self._learn(execution)
         learning_s = time.perf_counter() - start_learn
+        finishes = 0
+        while finishes < self.config.finishes and self._finishable(plan, execution):
+            start_plan = time.perf_counter()
+            more = self._plan(execution.states[-1])
+            planning_s += time.perf_counter() - start_plan
+            if not more.reached_goal:
+                break
+            rest = execute_open_loop(self.plant, execution.states[-1], more.actions, reset=False)
+            start_learn = time.perf_counter()
+            self._learn(rest)
+            learning_s += time.perf_counter() - start_learn
+            plan, execution = _joined(plan, more), _joined_execution(execution, rest)
+            finishes += 1
 
-        record = self._record(plan, execution, explored, planning_s, learning_s)
+        record = self._record(plan, execution, explored, planning_s, learning_s, finishes)
         self.history.append(record)
         self.last_plan, self.last_execution = plan, execution
         if self.checkpoint_dir is not None:
@@ -224,7 +256,7 @@ class KiPLA:
             self.callback(self, record, plan, execution)
         return record
 
-    def _plan(self) -> PlanResult:
+    def _plan(self, start: np.ndarray | None = None) -> PlanResult:
         # LWPR's local-linear form: equal to its own prediction up to rounding, and the trees
         # grow twice as fast, planning being most of phase 1's wall clock.
         planner = BlindRRT.for_plant(
@@ -234,8 +266,20 @@ class KiPLA:
             config=self.config.planner,
             rng=self.rng,
         )
-        plans = [planner.plan(self.task.start) for _ in range(self.config.plans_per_iteration)]
+        start = self.task.start if start is None else start
+        plans = [planner.plan(start) for _ in range(self.config.plans_per_iteration)]
         return min(plans, key=self._plan_rank)
+
+    def _finishable(self, plan: PlanResult, execution: Execution) -> bool:
+        """Whether ``execution`` matched ``plan`` to the goal but ended outside the region,
+        in a state the plant may go on from."""
+        end = execution.states[-1]
+        if not (plan.reached_goal and execution.valid) or self.task.is_goal(end):
+            return False
+        if getattr(self.plant, "ended", False) or len(execution.states) < len(plan.states):
+            return False
+        divergence = np.max(self.task.distance(execution.states, plan.states))
+        return bool(divergence <= self.config.match_tolerance)
 
     def _plan_rank(self, plan: PlanResult) -> tuple[int, float, float]:
         """Sort key of plans: those reaching the goal first, in ``config.plan_selection``'s
@@ -274,6 +318,7 @@ class KiPLA:
         explored: bool,
         planning_s: float,
         learning_s: float,
+        finishes: int,
     ) -> IterationRecord:
         final = execution.states[-1]
         if explored:
@@ -301,6 +346,7 @@ class KiPLA:
             learning_s=learning_s,
             tree_nodes=int(plan.n_nodes),
             model_rfs=model_size(self.model),
+            finishes=finishes,
         )
 
     # -- results ----------------------------------------------------------------------------
@@ -389,3 +435,26 @@ class KiPLA:
 def _json_record(record: IterationRecord) -> dict:
     out = asdict(record)
     return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in out.items()}
+
+
+def _joined(plan: PlanResult, more: PlanResult) -> PlanResult:
+    """``plan`` followed by ``more``, planned from where ``plan``'s execution ended: the first
+    tree, both budgets."""
+    return replace(
+        plan,
+        reached_goal=more.reached_goal,
+        states=np.vstack([plan.states, more.states[1:]]),
+        actions=np.vstack([plan.actions, more.actions]),
+        n_nodes=plan.n_nodes + more.n_nodes,
+        iterations=plan.iterations + more.iterations,
+        wall_s=plan.wall_s + more.wall_s,
+        final_distance=more.final_distance,
+    )
+
+
+def _joined_execution(execution: Execution, rest: Execution) -> Execution:
+    return Execution(
+        np.vstack([execution.states, rest.states[1:]]),
+        np.vstack([execution.actions, rest.actions]),
+        rest.valid,
+    )

@@ -6,6 +6,11 @@ Its rules:
 
 - **Time scale.** An action is held, in planning and in GAL-MPC's blocks, for about a hundredth
   of the task's horizon (0.1 s for a 10 s swing-up task), at least one control period.
+- **Near misses are finished, not repeated**: a phase-1 execution that matched its plan but
+  ended just outside the goal region goes on from where it ended, by a plan from there (two
+  at most), instead of a whole new iteration from the start.  On the paper's cart-pole a
+  quarter to a half of phase 1's iterations were such near misses.
+- **GAL-MPC runs three generations** of its GA per control step (see the comment below).
 - **Episodes end once their outcome is decided**: a phase-2 episode ends when the hold breaks
   (the pole fell), or once the task's hold has passed (the mountain car's flag).  Ending
   successes earlier, once the goal was held a fifth or a tenth of the horizon, was tried and
@@ -45,7 +50,7 @@ from __future__ import annotations
 import json
 import os
 import sys
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -75,6 +80,8 @@ ITERATIONS_PER_INPUT = 30
 EPISODES_PER_INPUT = 5
 MATCH_TOLERANCE = 0.15
 REPLAN_ATTEMPTS = 3
+GA_GENERATIONS = 3
+FINISHES = 2
 
 
 @dataclass(frozen=True)
@@ -160,6 +167,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             # where the model has data, so it is the likeliest to execute as planned.
             plans_per_iteration=5,
             plan_selection="confident",
+            finishes=FINISHES,
             planner=planner,
         ),
         structure=derive_structure(plant, task),
@@ -184,7 +192,16 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             if hasattr(plant, "set_noise")
             else 0.0,
             replay_passes=2,
-            mpc=GALMPCConfig(mode="horizon", K=0.0, block_steps=steps),
+            # Three generations of the GA per control step, not one: with one, dm_control's
+            # cart-pole (10 ms periods) missed the pole at the top of every swing-up and
+            # caught it only on a second swing (suite return 726; 854 with three), and the
+            # paper's cart-pole re-planned ahead in 2 % of its steps (none with three).
+            mpc=GALMPCConfig(
+                mode="horizon",
+                K=0.0,
+                block_steps=steps,
+                horizon_ga=replace(GALMPCConfig().horizon_ga, max_generations=GA_GENERATIONS),
+            ),
             # A start fits a reference as closely as an execution must match its plan in
             # phase 1.  The advance tolerance (the goal box's weighted size) was tried: on the
             # mountain car, whose goal box spans every velocity, it let a standing car "fit"
