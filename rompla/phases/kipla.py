@@ -276,10 +276,17 @@ class KiPLA:
         end = execution.states[-1]
         if not (plan.reached_goal and execution.valid) or self.task.is_goal(end):
             return False
-        if getattr(self.plant, "ended", False) or len(execution.states) < len(plan.states):
+        if getattr(self.plant, "ended", False):
             return False
-        divergence = np.max(self.task.distance(execution.states, plan.states))
-        return bool(divergence <= self.config.match_tolerance)
+        return self._divergence(plan, execution) <= self.config.match_tolerance
+
+    def _divergence(self, plan: PlanResult, execution: Execution) -> float:
+        """The largest task distance between planned and executed states; inf for a run that
+        ended early, which cannot match its plan."""
+        k = len(execution.states)
+        if k < len(plan.states):
+            return float("inf")
+        return float(np.max(self.task.distance(execution.states, plan.states[:k])))
 
     def _plan_rank(self, plan: PlanResult) -> tuple[int, float, float]:
         """Sort key of plans: those reaching the goal first, in ``config.plan_selection``'s
@@ -321,13 +328,7 @@ class KiPLA:
         finishes: int,
     ) -> IterationRecord:
         final = execution.states[-1]
-        if explored:
-            divergence = float("inf")
-        else:
-            k = len(execution.states)
-            divergence = float(np.max(self.task.distance(execution.states, plan.states[:k])))
-            if k < len(plan.states):  # the run ended early: it cannot match the plan
-                divergence = float("inf")
+        divergence = float("inf") if explored else self._divergence(plan, execution)
         in_goal = bool(self.task.is_goal(final))
         matched = divergence <= self.config.match_tolerance
         return IterationRecord(

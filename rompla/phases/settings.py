@@ -195,7 +195,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             # Three generations of the GA per control step, not one: with one, dm_control's
             # cart-pole (10 ms periods) missed the pole at the top of every swing-up and
             # caught it only on a second swing (suite return 726; 854 with three), and the
-            # paper's cart-pole re-planned ahead in 2 % of its steps (none with three).
+            # paper's cart-pole spent 4 % of its steps in re-plans' leads (none with three).
             mpc=GALMPCConfig(
                 mode="horizon",
                 K=0.0,
