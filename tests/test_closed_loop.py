@@ -11,6 +11,7 @@ import rompla
 from rompla.cli import main
 from rompla.control.controller import Controller, load_controller
 from rompla.control.galmpc import GALMPCConfig
+from rompla.control.replanning import Reference
 from rompla.control.smoothing import make_reference
 from rompla.learning.model import LWPRModel, TrueModel
 from rompla.phases.closed_loop import ClosedLoopLearner, EpisodeSummary, Phase2Config
@@ -141,6 +142,176 @@ def test_phase2_learns_from_every_episode():
     steps = sum(e.steps for e in learner.history)
     assert controller.model.n_samples_seen == seen + steps
     assert learner.real_interaction_s == pytest.approx(steps * plant.dt)
+
+
+class _Idle:
+    """A controller that pushes with ``force`` (none by default), with a model to teach."""
+
+    def __init__(self, model, force=0.0):
+        self.model, self.force = model, force
+        # what a checkpoint keeps of a controller: a reference and the GA's generator
+        self.library = [Reference(np.arange(2.0), np.zeros((2, 4)))]
+        self.rng = np.random.default_rng(0)
+
+    def reset(self, state):
+        pass
+
+    def act(self, state):
+        return np.array([self.force])
+
+
+def _near_upright():
+    """The cart-pole task started just off upright, and the step its uncontrolled pole falls."""
+    plant, task = rompla.make("cartpole-swingup")
+    task = replace(task, start=np.array([0.01, 0.0, 0.0, 0.0]))  # in the goal
+    full = rompla.run_episode(_Idle(None), plant, task, seconds=3.0)
+    fall = int(np.argmax(~task.holds(full.states)))
+    assert 20 < fall < len(full.actions)
+    return plant, task, full, fall
+
+
+def test_a_success_hold_ends_learning_episodes_once_the_goal_has_held_that_long():
+    """Oracle: an uncontrolled pole started just off upright holds until it falls at a step
+    found from a whole run; a success hold shorter than that ends the episode at its end, a
+    success, and everything counts what was run."""
+    plant, task, full, fall = _near_upright()
+    hold_steps = fall - 10
+
+    def one_episode(**config):
+        model = LWPRModel.for_task(plant, task)
+        learner = ClosedLoopLearner(
+            plant, task, _Idle(model), config=Phase2Config(episode_seconds=3.0, **config), rng=0
+        )
+        return learner.episode(), model, learner
+
+    held, model, learner = one_episode(until_decided=True, success_hold=hold_steps * plant.dt)
+    assert held.success and held.steps == hold_steps
+    assert model.n_samples_seen == hold_steps
+    assert learner.real_interaction_s == pytest.approx(hold_steps * plant.dt)
+    np.testing.assert_array_equal(learner.last_record.states, full.states[: hold_steps + 1])
+    assert learner.task is task  # the task itself is not changed: evaluation judges its hold
+    # without it the episode goes on to the fall, which fails the task's hold to the end
+    fell, _, _ = one_episode(until_decided=True)
+    assert not fell.success and fell.steps == fall
+    # a success hold longer than the task's own changes nothing, nor without until_decided
+    short = replace(task, hold=replace(task.hold, seconds=hold_steps * plant.dt))
+    learner = ClosedLoopLearner(
+        plant,
+        short,
+        _Idle(LWPRModel.for_task(plant, task)),
+        config=Phase2Config(until_decided=True, success_hold=2.0),
+    )
+    assert learner.learning_task is short
+    whole, _, _ = one_episode(success_hold=hold_steps * plant.dt)
+    assert not whole.success and whole.steps == len(full.actions)
+
+
+def test_a_stop_is_decided_on_the_tasks_own_hold():
+    """With a success hold, the episode after two successes in a row (of three) is judged on
+    the task's hold, to the episode's end; the stop rule wants its last success judged so."""
+    plant, task, _, fall = _near_upright()
+    task = task.with_start_box(task.start, task.start)  # its stop rule: no divergence
+    config = Phase2Config(
+        episode_seconds=(fall - 5) * plant.dt,  # the idle pole holds all of it
+        until_decided=True,
+        success_hold=(fall - 10) * plant.dt,
+        stable_episodes=3,
+    )
+    model = LWPRModel.for_task(plant, task)
+    learner = ClosedLoopLearner(plant, task, _Idle(model), config=config, rng=0)
+    learner.run()
+    assert learner.solved and [e.steps for e in learner.history] == [fall - 10] * 2 + [fall - 5]
+    assert [e.full_hold for e in learner.history] == [False, False, True]
+    # successes are learned at once, but not the one that stopped: the controller that stops
+    # is the one that passed
+    assert model.n_samples_seen == 2 * (fall - 10) and len(learner.pending) == fall - 5
+    learner.history[-1].full_hold = False
+    assert not learner.solved
+
+
+def test_verify_frozen_learns_successes_only_when_the_streak_breaks(tmp_path):
+    """Oracle: the model after a streak of successes and a failure equals a fresh model taught
+    the three episodes' transitions in order; during the streak it learns nothing, so the
+    controller the stop rule passes is the one the streak ran."""
+    plant, task, full, fall = _near_upright()
+    # a box of one start: its stop rule asks for successes that did not diverge, not for
+    # stable tracking errors (an idle controller tracks nothing)
+    task = task.with_start_box(task.start, task.start)
+    config = Phase2Config(
+        # episodes end before the idle pole falls: the task's hold, to the end, is kept too
+        episode_seconds=(fall - 5) * plant.dt,
+        until_decided=True,
+        success_hold=(fall - 10) * plant.dt,
+        stable_episodes=3,
+        verify_frozen=True,
+    )
+    known = (full.states[:-1], full.actions, full.states[1:])
+
+    def model():  # one that knows something, so that a checkpoint holds it
+        return LWPRModel.for_task(plant, task).update(*known)
+
+    controller = _Idle(model())
+    records = []
+    learner = ClosedLoopLearner(
+        plant,
+        task,
+        controller,
+        config=config,
+        rng=0,
+        callback=lambda _l, _s, record: records.append(record),
+        checkpoint_dir=tmp_path,
+    )
+    for _ in range(2):
+        assert learner.episode().success
+    assert controller.model.n_samples_seen == len(full.actions) and len(learner.data) == 0
+    assert len(learner.pending) == learner.history[-1].pending_steps == 2 * (fall - 10)
+    resumed = ClosedLoopLearner.resume(tmp_path, plant, task, config=config)
+    np.testing.assert_array_equal(resumed.pending.states, learner.pending.states)
+    controller.force = 10.0  # knocks the pole over: a failure
+    assert not learner.episode().success
+    oracle = model()
+    for record in records:
+        oracle.update(record.states[:-1], record.actions, record.states[1:])
+    states, actions = task.sample(0, 20), np.zeros((20, 1))
+    np.testing.assert_array_equal(
+        controller.model.predict_next(states, actions), oracle.predict_next(states, actions)
+    )
+    assert len(learner.pending) == 0 and len(learner.data) == sum(len(r.actions) for r in records)
+    # a new streak that passes the stop rule leaves the model as its first success found it;
+    # its last episode is judged on the task's hold, to the episode's end
+    controller.force = 0.0
+    seen = controller.model.n_samples_seen
+    for _ in range(3):
+        assert not learner.solved
+        learner.episode()
+    assert learner.solved and controller.model.n_samples_seen == seen
+    assert [e.steps for e in learner.history[-3:]] == [fall - 10, fall - 10, fall - 5]
+
+
+def test_verify_frozen_learns_a_full_window_that_does_not_pass():
+    """Without a start box the stop rule asks for stable tracking errors, which an idle
+    controller (no reference, MSE NaN) never has: a window of one success learns at once.
+    The window's one episode is judged on the task's hold: on a run that the pole falls in,
+    it fails."""
+    plant, task, _, fall = _near_upright()
+    config = Phase2Config(
+        episode_seconds=(fall - 5) * plant.dt,
+        until_decided=True,
+        success_hold=(fall - 10) * plant.dt,
+        stable_episodes=1,
+        verify_frozen=True,
+    )
+    controller = _Idle(LWPRModel.for_task(plant, task))
+    learner = ClosedLoopLearner(plant, task, controller, config=config, rng=0)
+    assert learner.episode().success and not learner.solved
+    assert controller.model.n_samples_seen == fall - 5 and len(learner.pending) == 0
+    longer = ClosedLoopLearner(
+        plant,
+        task,
+        _Idle(LWPRModel.for_task(plant, task)),
+        config=replace(config, episode_seconds=3.0),
+    )
+    assert not longer.episode().success and longer.history[-1].steps == fall
 
 
 def _cut_reference_episode(learned, fraction, lag):
@@ -279,6 +450,8 @@ def test_bad_phase2_config():
         Phase2Config(learning_noise=-1.0)
     with pytest.raises(ValueError, match="max_goal_lag"):
         Phase2Config(max_goal_lag=-1.0)
+    with pytest.raises(ValueError, match="success_hold"):
+        Phase2Config(success_hold=0.0)
 
 
 def test_make_reference_keeps_the_ends(cartpole):

@@ -54,6 +54,7 @@ def test_rrd_holds_the_papers_figures(recorded_run):
     assert rows["/phase2/tracking_mse"] == episodes
     # the stop rule's count per episode, and the decision once, when learning stopped
     assert rows["/phase2/successes_in_a_row"] == episodes
+    assert rows["/phase2/pending_steps"] == episodes
     solved = json.loads((out / "phase2.json").read_text())["success"]
     assert rows.get("/phase2/stop", 0) == (1 if solved else 0)
     assert rows["/plant/state/position"] > 10 and rows["/plant/action/force"] > 10

@@ -8,7 +8,7 @@ import numpy as np
 
 from rompla.learning.model import ForwardModel
 
-__all__ = ["TransitionBuffer", "learn_from_run"]
+__all__ = ["TransitionBuffer", "learn_from_run", "learn_transitions", "run_transitions"]
 
 
 @dataclass
@@ -26,6 +26,11 @@ class TransitionBuffer:
     def __len__(self) -> int:
         return len(self.states)
 
+    @property
+    def dims(self) -> tuple[int, int]:
+        """(state_dim, action_dim)."""
+        return self.states.shape[1], self.actions.shape[1]
+
     def extend(self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray) -> None:
         self.states = np.concatenate([self.states, states])
         self.actions = np.concatenate([self.actions, actions])
@@ -37,13 +42,15 @@ class TransitionBuffer:
             order = rng.permutation(len(self))
             model.update(self.states[order], self.actions[order], self.next_states[order])
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The buffer as named arrays (for checkpoints); :meth:`from_arrays` inverts it."""
-        return {"states": self.states, "actions": self.actions, "next_states": self.next_states}
+    def arrays(self, *, prefix: str = "") -> dict[str, np.ndarray]:
+        """The buffer as named arrays, their names after ``prefix`` (for checkpoints);
+        :meth:`from_arrays` inverts it."""
+        named = {"states": self.states, "actions": self.actions, "next_states": self.next_states}
+        return {prefix + name: array for name, array in named.items()}
 
     @classmethod
-    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> TransitionBuffer:
-        return cls(arrays["states"], arrays["actions"], arrays["next_states"])
+    def from_arrays(cls, arrays: dict[str, np.ndarray], *, prefix: str = "") -> TransitionBuffer:
+        return cls(*(arrays[prefix + k] for k in ("states", "actions", "next_states")))
 
 
 def learn_from_run(
@@ -57,15 +64,39 @@ def learn_from_run(
     rng: np.random.Generator,
 ) -> None:
     """Teach ``model`` a run on the plant (states (T+1, nx), actions (T, nu)), keep its
-    transitions in ``data`` and replay all of ``data`` ``replay_passes`` more times.
+    transitions in ``data`` and replay all of ``data`` ``replay_passes`` more times
+    (:func:`run_transitions`, :func:`learn_transitions`)."""
+    learn_transitions(
+        model,
+        data,
+        run_transitions(states, actions, valid=valid),
+        replay_passes=replay_passes,
+        rng=rng,
+    )
+
+
+def run_transitions(states: np.ndarray, actions: np.ndarray, *, valid: bool) -> TransitionBuffer:
+    """The transitions of a run on the plant (states (T+1, nx), actions (T, nu)).
 
     When the run ended by leaving the valid region (``valid`` False) its last transition is
     left out: it is shaped by the rail, not by the free dynamics.
     """
-    n = len(actions) if valid else len(actions) - 1
-    if n <= 0:
+    n = max(len(actions) if valid else len(actions) - 1, 0)
+    return TransitionBuffer(states[:n], actions[:n], states[1 : n + 1])
+
+
+def learn_transitions(
+    model: ForwardModel,
+    data: TransitionBuffer,
+    new: TransitionBuffer,
+    *,
+    replay_passes: int,
+    rng: np.random.Generator,
+) -> None:
+    """Teach ``model`` the transitions ``new`` in order, add them to ``data`` and replay all of
+    ``data`` ``replay_passes`` more times; nothing without new transitions."""
+    if len(new) == 0:
         return
-    transitions = (states[:n], actions[:n], states[1 : n + 1])
-    model.update(*transitions)
-    data.extend(*transitions)
+    model.update(new.states, new.actions, new.next_states)
+    data.extend(new.states, new.actions, new.next_states)
     data.replay(model, replay_passes, rng)

@@ -25,7 +25,7 @@ import os
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +38,7 @@ from rompla.control.replanning import (
     references_from_arrays,
     references_to_arrays,
 )
-from rompla.learning.data import TransitionBuffer, learn_from_run
+from rompla.learning.data import TransitionBuffer, learn_transitions, run_transitions
 from rompla.learning.model import ForwardModel, LWPRModel, model_size
 from rompla.persistence import load_checkpoint, save_checkpoint
 from rompla.phases.episodes import EpisodeRecord, draw_start, run_episode
@@ -53,6 +53,8 @@ __all__ = [
     "Phase2Config",
 ]
 
+PENDING = "pending_"  # checkpoint arrays of the held-back transitions
+
 
 @dataclass(frozen=True)
 class Phase2Config:
@@ -64,10 +66,27 @@ class Phase2Config:
         until_decided: an episode ends once its outcome is decided (``run_episode``'s
             ``until_decided``): a pole that fell, or a flag reached.  What would follow teaches
             the model little about tracking the reference.
+        success_hold: with ``until_decided``, a learning episode whose goal was reached ends
+            once the task's held dimensions have held this long, s (None: the task's own
+            :attr:`~rompla.tasks.task.Hold.seconds`, or to the episode's end).  A success is
+            then judged over that hold; :func:`~rompla.phases.episodes.evaluate` still judges
+            the task's.  Balancing a pole the controller already holds teaches the model little.
+            The episode after ``stable_episodes - 1`` successes in a row is judged on the
+            task's own hold, and the stop rule's last success must be such an episode.
         stable_episodes: learning ends after this many consecutive successful episodes whose
             tracking MSE is stable: each within ``mse_rtol * mean + mse_atol`` of their mean.
             With a start box, successes none of which diverged
-            (:attr:`Controller.episode_diverged`) instead.
+            (:attr:`Controller.episode_diverged`) instead.  The episode that ends learning is
+            not learned from (its transitions are kept in :attr:`ClosedLoopLearner.pending`):
+            the controller that stops is the one that passed.
+        verify_frozen: the stop rule's successes must all run one model: a success's
+            transitions are held back, not learned, while the successes in a row since the
+            model last learned are fewer than ``stable_episodes``; a failure, or a full window
+            that does not pass, learns them all (in order, before its own).  The window's
+            last episode is judged on the task's own hold (see ``success_hold``).  The
+            controller the stop rule passes is then the one its successes ran, and it held
+            the goal as long as the task asks: learning from successes can spoil a
+            controller that held, and a short hold shows little of a long one.
         mse_rtol, mse_atol: see ``stable_episodes``; ``mse_atol`` (squared task-metric units)
             keeps differences among MSEs near zero from counting as instability.
         imagined_episodes: with > 0, the stable successes must also be confirmed in the model:
@@ -95,7 +114,9 @@ class Phase2Config:
     max_episodes: int = 20
     episode_seconds: float = 10.0
     until_decided: bool = False
+    success_hold: float | None = None
     stable_episodes: int = 3
+    verify_frozen: bool = False
     mse_rtol: float = 0.5
     mse_atol: float = 0.0
     imagined_episodes: int = 0
@@ -121,6 +142,8 @@ class Phase2Config:
             )
         if self.replay_passes < 0:
             raise ValueError(f"replay_passes must be >= 0, got {self.replay_passes}")
+        if self.success_hold is not None and not self.success_hold > 0:
+            raise ValueError(f"success_hold must be > 0 or None, got {self.success_hold}")
         if self.max_goal_lag is not None and not self.max_goal_lag >= 0:
             raise ValueError(f"max_goal_lag must be >= 0 or None, got {self.max_goal_lag}")
 
@@ -152,6 +175,10 @@ class EpisodeSummary:
     replans: int = 0  # re-plans during the episode, after tracking diverged
     # the state left where it should be (:attr:`Controller.episode_diverged`), re-planned or not
     diverged: bool = False
+    # transitions held back after it, not learned yet (Phase2Config.verify_frozen)
+    pending_steps: int = 0
+    # judged on the task's own hold, not Phase2Config.success_hold's
+    full_hold: bool = True
 
 
 EpisodeCallback = Callable[["ClosedLoopLearner", EpisodeSummary, EpisodeRecord], None]
@@ -194,6 +221,11 @@ class ClosedLoopLearner:
         self.history: list[EpisodeSummary] = []
         self.last_record: EpisodeRecord | None = None
         self.data = TransitionBuffer.empty(plant.state_dim, plant.action_dim)
+        # successes' transitions held back while they go on in a row (config.verify_frozen),
+        # and the episodes before the first that ran the model as it is
+        self.pending = TransitionBuffer.empty(plant.state_dim, plant.action_dim)
+        self.model_episode = 0
+        self.learning_task = _learning_task(task, self.config)
 
     @property
     def model(self) -> ForwardModel:
@@ -219,6 +251,10 @@ class ClosedLoopLearner:
         recent = self.history[-k:]
         if len(recent) < k or not all(e.success for e in recent):
             return False
+        if self.config.verify_frozen and len(self.history) - self.model_episode < k:
+            return False  # not all of them ran the model as it is
+        if not recent[-1].full_hold:
+            return False  # a stop is decided on the task's own hold
         if self.task.has_start_box:
             return not any(e.diverged for e in recent)
         mse = np.array([e.tracking_mse for e in recent])
@@ -238,7 +274,7 @@ class ClosedLoopLearner:
             record = run_episode(
                 controller,
                 dream,
-                self.task,
+                self.learning_task,
                 seconds=self.config.episode_seconds,
                 start=draw_start(self.task, self.plant, self.rng),
                 until_decided=self.config.until_decided,
@@ -259,28 +295,20 @@ class ClosedLoopLearner:
         with _learning_noise(self.plant, self.config.learning_noise):
             self.plant.reset(first, seed=noise_seed)
             start = time.perf_counter()
+            judge = self._episode_task()
             record = run_episode(
                 self.controller,
                 self.plant,
-                self.task,
+                judge,
                 seconds=self.config.episode_seconds,
                 start=first,
                 until_decided=self.config.until_decided,
             )
             control_s = time.perf_counter() - start
-        learn_from_run(
-            self.model,
-            self.data,
-            record.states,
-            record.actions,
-            valid=record.valid,
-            replay_passes=self.config.replay_passes,
-            rng=self.rng,
-        )
-        choice = getattr(self.controller, "last_start", None)
-        choice_s = 0.0 if choice is None else choice.plan_s
         lag = self.config.max_goal_lag
         on_time = lag is None or record.goal_time <= self.controller.reference_times[-1] + lag
+        choice = getattr(self.controller, "last_start", None)
+        choice_s = 0.0 if choice is None else choice.plan_s
         summary = EpisodeSummary(
             episode=len(self.history) + 1,
             success=bool(record.success and on_time),
@@ -290,19 +318,24 @@ class ClosedLoopLearner:
             tracking_mse=record.tracking_mse,
             steps=len(record.actions),
             real_interaction_s=self.real_interaction_s + len(record.actions) * self.plant.dt,
-            wall_s=time.perf_counter() - start,
+            wall_s=0.0,
             act_ms=1e3 * (control_s - choice_s) / max(len(record.actions), 1),
-            model_rfs=model_size(self.model),
+            model_rfs=0,
             start_kind=None if choice is None else choice.kind,
             start_s=choice_s,
             replans=len(getattr(self.controller, "episode_replans", ())),
             diverged=bool(getattr(self.controller, "episode_diverged", False)),
+            full_hold=judge is self.task,
         )
         self.history.append(summary)
         previous = self.history[-2].successes_in_a_row if len(self.history) > 1 else 0
         summary.successes_in_a_row = previous + 1 if summary.success else 0
         if self.config.imagined_episodes and self._stable():
             summary.imagined_success = self.imagine(self.config.imagined_episodes)
+        self._learn(run_transitions(record.states, record.actions, valid=record.valid))
+        summary.model_rfs = model_size(self.model)
+        summary.pending_steps = len(self.pending)
+        summary.wall_s = time.perf_counter() - start
         summary.stop = self.solved
         self.last_record = record
         if self.checkpoint_dir is not None:
@@ -310,6 +343,34 @@ class ClosedLoopLearner:
         if self.callback is not None:
             self.callback(self, summary, record)
         return summary
+
+    def _episode_task(self) -> Task:
+        """The task the next episode is judged by: the learning task, but the task itself once
+        the successes in a row (on the model as it is, with ``verify_frozen``) are one short of
+        ``stable_episodes``, so that a stop is decided on the task's own hold."""
+        if self.config.verify_frozen:
+            streak = len(self.history) - self.model_episode
+        else:
+            streak = self.history[-1].successes_in_a_row if self.history else 0
+        if streak >= self.config.stable_episodes - 1:
+            return self.task
+        return self.learning_task
+
+    def _learn(self, new: TransitionBuffer) -> None:
+        """The model learns the last episode's transitions, or holds them back: those of the
+        episode that stopped learning (the controller that stops is the one that passed), and
+        with ``config.verify_frozen`` a success's while its window is not full."""
+        window_open = len(self.history) - self.model_episode < self.config.stable_episodes
+        frozen = self.config.verify_frozen and self.history[-1].success and window_open
+        if frozen or self.solved:
+            self.pending.extend(new.states, new.actions, new.next_states)
+            return
+        held, self.pending = self.pending, TransitionBuffer.empty(*self.pending.dims)
+        held.extend(new.states, new.actions, new.next_states)
+        learn_transitions(
+            self.model, self.data, held, replay_passes=self.config.replay_passes, rng=self.rng
+        )
+        self.model_episode = len(self.history)
 
     def summary(self) -> dict:
         return {
@@ -328,11 +389,16 @@ class ClosedLoopLearner:
             task=self.task.name,
             step=len(self.history),
             model=self.model,
-            arrays={**_library_arrays(self.controller.library), **self.data.arrays()},
+            arrays={
+                **_library_arrays(self.controller.library),
+                **self.data.arrays(),
+                **self.pending.arrays(prefix=PENDING),
+            },
             rng=self.rng,
             payload={
                 "history": [asdict(e) for e in self.history],
                 "controller_rng": self.controller.rng.bit_generator.state,
+                "model_episode": self.model_episode,
             },
         )
 
@@ -381,7 +447,21 @@ class ClosedLoopLearner:
         learner.rng.bit_generator.state = saved.rng_state
         learner.history = [EpisodeSummary(**e) for e in saved.payload["history"]]
         learner.data = TransitionBuffer.from_arrays(saved.arrays)
+        # checkpoints from before verify_frozen learned every episode at once
+        learner.model_episode = saved.payload.get("model_episode", len(learner.history))
+        if PENDING + "states" in saved.arrays:
+            learner.pending = TransitionBuffer.from_arrays(saved.arrays, prefix=PENDING)
         return learner
+
+
+def _learning_task(task: Task, config: Phase2Config) -> Task:
+    """``task`` as learning episodes judge it: its hold cut to ``config.success_hold``."""
+    hold = config.success_hold
+    if hold is None or not config.until_decided or not task.hold.names:
+        return task
+    if task.hold.seconds is not None and task.hold.seconds <= hold:
+        return task
+    return replace(task, hold=replace(task.hold, seconds=hold))
 
 
 def _library_arrays(library: list[Reference]) -> dict[str, np.ndarray]:

@@ -12,11 +12,19 @@ Its rules:
   quarter to a half of phase 1's iterations were such near misses.
 - **GAL-MPC runs three generations** of its GA per control step (see the comment below).
 - **Episodes end once their outcome is decided**: a phase-2 episode ends when the hold breaks
-  (the pole fell), or once the task's hold has passed (the mountain car's flag).  Ending
-  successes earlier, once the goal was held a fifth or a tenth of the horizon, was tried and
-  dropped: controllers then passed the stop rule that failed whole episodes.
-- **Phase 2 stops after three stable successes in a row**, not five: with episodes that end
-  once decided, the stop rule's proof was most of phase 2's interaction.  A start box's stop
+  (the pole fell), once the task's hold has passed (the mountain car's flag), or once the
+  goal has been held for three GAL-MPC horizons (3 s on the cart-pole): balancing a pole the
+  controller already holds teaches the model little.
+- **Phase 2 stops after three stable successes in a row, all run by one model** (not five):
+  with episodes that end once decided, the stop rule's proof was most of phase 2's
+  interaction.  The successes are learned only if their window of three fails
+  (``Phase2Config.verify_frozen``), and the third is judged on the task's own hold (to the
+  episode's end), so the stop rule tests the controller that stops, three times, once for as
+  long as the task asks.  Learning from every success at once, the stop rule passed
+  controllers that then held 28 % at 1 N (tuning seed 10, whole episodes), 83 % (seed 12,
+  three-horizon holds) and 54 % (seed 12, three-horizon holds but the third whole); without
+  the whole third, three-horizon successes of one model passed the phase-1 model, which had
+  never balanced for long, at 2 % (seeds 12, 13).  A start box's stop
   rule asks that none of them diverged from where the controller meant to go.  Asking it of
   every task was tried and dropped: on dm_control's cart-pole, where re-plans ahead are common,
   phase 2 then ran all its 25 episodes (seed 0).  Re-planning ahead when a regulation leaves
@@ -81,6 +89,7 @@ EPISODES_PER_INPUT = 5
 MATCH_TOLERANCE = 0.15
 REPLAN_ATTEMPTS = 3
 GA_GENERATIONS = 3
+SUCCESS_HOLD_HORIZONS = 3
 FINISHES = 2
 
 
@@ -147,6 +156,12 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
     holds_per_horizon = max(1, round(task.horizon / (steps * plant.dt)))
     inputs = plant.state_dim + plant.action_dim
     action_half_range = float(np.max(np.asarray(plant.action_high) - plant.action_low) / 2)
+    mpc = GALMPCConfig(
+        mode="horizon",
+        K=0.0,
+        block_steps=steps,
+        horizon_ga=replace(GALMPCConfig().horizon_ga, max_generations=GA_GENERATIONS),
+    )
     # Goal-biased selection aims at a random point of the goal box, not its centre, and 16
     # expansions share each model call (see `rompla bench planner`).
     planner = BlindRRTConfig(
@@ -175,7 +190,9 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             max_episodes=EPISODES_PER_INPUT * inputs,
             episode_seconds=task.horizon,
             until_decided=True,
-            # Three stable successes in a row.  Two passed controllers that then held 96-98 %
+            success_hold=SUCCESS_HOLD_HORIZONS * mpc.horizon_steps * plant.dt,
+            # Three stable successes in a row, on one model (see the module docstring).
+            # Two passed controllers that then held 96-98 %
             # at 1 N; five spent 50 s of balancing for nothing more.  Twenty
             # noisy episodes in the learned model on top of two or three (imagined_episodes)
             # never disagreed with the real ones on the tuning seeds, so they are off.  One
@@ -183,6 +200,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             # seeds 10-12, but the model vouched for a controller that then held 86 % (seed
             # 12; 100 % after three real successes): it judges its own controller kindly.
             stable_episodes=3,
+            verify_frozen=True,
             # Tracking MSEs that differ by less than half the phase-1 match tolerance, squared,
             # differ by noise: without it, episodes that end at the mountain car's flag (MSEs
             # of 0.002-0.01) never counted as stable.
@@ -196,12 +214,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             # cart-pole (10 ms periods) missed the pole at the top of every swing-up and
             # caught it only on a second swing (suite return 726; 854 with three), and the
             # paper's cart-pole spent 4 % of its steps in re-plans' leads (none with three).
-            mpc=GALMPCConfig(
-                mode="horizon",
-                K=0.0,
-                block_steps=steps,
-                horizon_ga=replace(GALMPCConfig().horizon_ga, max_generations=GA_GENERATIONS),
-            ),
+            mpc=mpc,
             # A start fits a reference as closely as an execution must match its plan in
             # phase 1.  The advance tolerance (the goal box's weighted size) was tried: on the
             # mountain car, whose goal box spans every velocity, it let a standing car "fit"

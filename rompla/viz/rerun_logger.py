@@ -216,6 +216,8 @@ class RerunLogger:
         self.rec.log("phase2/successes_in_a_row", rr.Scalars(episode.successes_in_a_row))
         if episode.imagined_success is not None:
             self.rec.log("phase2/imagined_success", rr.Scalars(episode.imagined_success))
+        # successes the model has not learned yet: they verify the model as it is
+        self.rec.log("phase2/pending_steps", rr.Scalars(episode.pending_steps))
         if episode.stop:
             self.rec.log(
                 "phase2/stop",
