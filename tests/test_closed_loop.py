@@ -222,9 +222,7 @@ def test_a_stop_is_decided_on_the_tasks_own_hold():
     learner.run()
     assert learner.solved and [e.steps for e in learner.history] == [fall - 10] * 2 + [fall - 5]
     assert [e.full_hold for e in learner.history] == [False, False, True]
-    # successes are learned at once, but not the one that stopped: the controller that stops
-    # is the one that passed
-    assert model.n_samples_seen == 2 * (fall - 10) and len(learner.pending) == fall - 5
+    assert model.n_samples_seen == 3 * (fall - 10) + 5  # every success learned at once
     learner.history[-1].full_hold = False
     assert not learner.solved
 

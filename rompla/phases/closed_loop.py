@@ -76,17 +76,17 @@ class Phase2Config:
         stable_episodes: learning ends after this many consecutive successful episodes whose
             tracking MSE is stable: each within ``mse_rtol * mean + mse_atol`` of their mean.
             With a start box, successes none of which diverged
-            (:attr:`Controller.episode_diverged`) instead.  The episode that ends learning is
-            not learned from (its transitions are kept in :attr:`ClosedLoopLearner.pending`):
-            the controller that stops is the one that passed.
+            (:attr:`Controller.episode_diverged`) instead.
         verify_frozen: the stop rule's successes must all run one model: a success's
             transitions are held back, not learned, while the successes in a row since the
             model last learned are fewer than ``stable_episodes``; a failure, or a full window
-            that does not pass, learns them all (in order, before its own).  The window's
-            last episode is judged on the task's own hold (see ``success_hold``).  The
-            controller the stop rule passes is then the one its successes ran, and it held
-            the goal as long as the task asks: learning from successes can spoil a
-            controller that held, and a short hold shows little of a long one.
+            that does not pass, learns them all (in order, before its own); the episode
+            that ends learning is not learned from (its transitions stay in
+            :attr:`ClosedLoopLearner.pending`).  The window's last episode is judged on the
+            task's own hold (see ``success_hold``).  The controller the stop rule passes is
+            then the one its successes ran, and it held the goal as long as the task asks:
+            learning from successes can spoil a controller that held, and a short hold
+            shows little of a long one.
         mse_rtol, mse_atol: see ``stable_episodes``; ``mse_atol`` (squared task-metric units)
             keeps differences among MSEs near zero from counting as instability.
         imagined_episodes: with > 0, the stable successes must also be confirmed in the model:
@@ -274,7 +274,7 @@ class ClosedLoopLearner:
             record = run_episode(
                 controller,
                 dream,
-                self.learning_task,
+                self.task,  # they test the stop: on the task's own hold
                 seconds=self.config.episode_seconds,
                 start=draw_start(self.task, self.plant, self.rng),
                 until_decided=self.config.until_decided,
@@ -357,12 +357,12 @@ class ClosedLoopLearner:
         return self.learning_task
 
     def _learn(self, new: TransitionBuffer) -> None:
-        """The model learns the last episode's transitions, or holds them back: those of the
-        episode that stopped learning (the controller that stops is the one that passed), and
-        with ``config.verify_frozen`` a success's while its window is not full."""
+        """The model learns the last episode's transitions, or (``config.verify_frozen``) holds
+        them back: a success's while its window is not full, and those of the episode that
+        stopped learning (the controller that stops is the one that passed)."""
         window_open = len(self.history) - self.model_episode < self.config.stable_episodes
-        frozen = self.config.verify_frozen and self.history[-1].success and window_open
-        if frozen or self.solved:
+        passing = self.history[-1].success and window_open
+        if self.config.verify_frozen and (passing or self.solved):
             self.pending.extend(new.states, new.actions, new.next_states)
             return
         held, self.pending = self.pending, TransitionBuffer.empty(*self.pending.dims)

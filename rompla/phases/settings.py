@@ -12,19 +12,21 @@ Its rules:
   quarter to a half of phase 1's iterations were such near misses.
 - **GAL-MPC runs three generations** of its GA per control step (see the comment below).
 - **Episodes end once their outcome is decided**: a phase-2 episode ends when the hold breaks
-  (the pole fell), once the task's hold has passed (the mountain car's flag), or once the
-  goal has been held for three GAL-MPC horizons (3 s on the cart-pole): balancing a pole the
-  controller already holds teaches the model little.
-- **Phase 2 stops after three stable successes in a row, all run by one model** (not five):
-  with episodes that end once decided, the stop rule's proof was most of phase 2's
-  interaction.  The successes are learned only if their window of three fails
-  (``Phase2Config.verify_frozen``), and the third is judged on the task's own hold (to the
-  episode's end), so the stop rule tests the controller that stops, three times, once for as
-  long as the task asks.  Learning from every success at once, the stop rule passed
-  controllers that then held 28 % at 1 N (tuning seed 10, whole episodes), 83 % (seed 12,
-  three-horizon holds) and 54 % (seed 12, three-horizon holds but the third whole); without
-  the whole third, three-horizon successes of one model passed the phase-1 model, which had
-  never balanced for long, at 2 % (seeds 12, 13).  A start box's stop
+  (the pole fell), or once the task's hold has passed (the mountain car's flag).  Ending
+  successes earlier, once the goal was held a fifth or a tenth of the horizon, was tried and
+  dropped: controllers then passed the stop rule that failed whole episodes.  So was three
+  GAL-MPC horizons (3 s, ``Phase2Config.success_hold``, the stop rule's last success judged
+  on the task's whole hold), with ``verify_frozen`` below: over seeds 0-9 of the paper's
+  cart-pole phase 2 fell on some seeds (30.0 to 19.6 s on seed 5), but seed 4 never
+  learned to balance (25 episodes, 21 % at 1 N, against 99 % with whole episodes) and seeds
+  3 and 7 stopped at 81 % and 68 %: the model needs the balancing that whole episodes show.
+- **Phase 2 stops after three stable successes in a row, all run by the model that stops**
+  (not five): with episodes that end once decided, the stop rule's proof was most of phase
+  2's interaction.  The successes are learned only if their window of three fails
+  (``Phase2Config.verify_frozen``), so the stop rule tests the controller that stops three
+  times.  Learning from each success at once, it tested a controller that changed as it
+  tested it, and passed one that then held 28 % at 1 N (tuning seed 10; 98 % held back, with
+  the same episodes).  A start box's stop
   rule asks that none of them diverged from where the controller meant to go.  Asking it of
   every task was tried and dropped: on dm_control's cart-pole, where re-plans ahead are common,
   phase 2 then ran all its 25 episodes (seed 0).  Re-planning ahead when a regulation leaves
@@ -89,7 +91,6 @@ EPISODES_PER_INPUT = 5
 MATCH_TOLERANCE = 0.15
 REPLAN_ATTEMPTS = 3
 GA_GENERATIONS = 3
-SUCCESS_HOLD_HORIZONS = 3
 FINISHES = 2
 
 
@@ -190,9 +191,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             max_episodes=EPISODES_PER_INPUT * inputs,
             episode_seconds=task.horizon,
             until_decided=True,
-            success_hold=SUCCESS_HOLD_HORIZONS * mpc.horizon_steps * plant.dt,
-            # Three stable successes in a row, on one model (see the module docstring).
-            # Two passed controllers that then held 96-98 %
+            # Three stable successes in a row.  Two passed controllers that then held 96-98 %
             # at 1 N; five spent 50 s of balancing for nothing more.  Twenty
             # noisy episodes in the learned model on top of two or three (imagined_episodes)
             # never disagreed with the real ones on the tuning seeds, so they are off.  One
