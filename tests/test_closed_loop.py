@@ -170,6 +170,17 @@ def _near_upright():
     return plant, task, full, fall
 
 
+def _idle_config(plant, fall, **options):
+    """Phase 2 for the idle pole of :func:`_near_upright`: episodes that end before it falls
+    (the task's hold, to the end, is kept), successes held 10 steps less."""
+    return Phase2Config(
+        episode_seconds=(fall - 5) * plant.dt,
+        until_decided=True,
+        success_hold=(fall - 10) * plant.dt,
+        **options,
+    )
+
+
 def test_a_success_hold_ends_learning_episodes_once_the_goal_has_held_that_long():
     """Oracle: an uncontrolled pole started just off upright holds until it falls at a step
     found from a whole run; a success hold shorter than that ends the episode at its end, a
@@ -211,12 +222,7 @@ def test_a_stop_is_decided_on_the_tasks_own_hold():
     the task's hold, to the episode's end; the stop rule wants its last success judged so."""
     plant, task, _, fall = _near_upright()
     task = task.with_start_box(task.start, task.start)  # its stop rule: no divergence
-    config = Phase2Config(
-        episode_seconds=(fall - 5) * plant.dt,  # the idle pole holds all of it
-        until_decided=True,
-        success_hold=(fall - 10) * plant.dt,
-        stable_episodes=3,
-    )
+    config = _idle_config(plant, fall, stable_episodes=3)
     model = LWPRModel.for_task(plant, task)
     learner = ClosedLoopLearner(plant, task, _Idle(model), config=config, rng=0)
     learner.run()
@@ -235,14 +241,7 @@ def test_verify_frozen_learns_successes_only_when_the_streak_breaks(tmp_path):
     # a box of one start: its stop rule asks for successes that did not diverge, not for
     # stable tracking errors (an idle controller tracks nothing)
     task = task.with_start_box(task.start, task.start)
-    config = Phase2Config(
-        # episodes end before the idle pole falls: the task's hold, to the end, is kept too
-        episode_seconds=(fall - 5) * plant.dt,
-        until_decided=True,
-        success_hold=(fall - 10) * plant.dt,
-        stable_episodes=3,
-        verify_frozen=True,
-    )
+    config = _idle_config(plant, fall, stable_episodes=3, verify_frozen=True)
     known = (full.states[:-1], full.actions, full.states[1:])
 
     def model():  # one that knows something, so that a checkpoint holds it
@@ -292,13 +291,7 @@ def test_verify_frozen_learns_a_full_window_that_does_not_pass():
     The window's one episode is judged on the task's hold: on a run that the pole falls in,
     it fails."""
     plant, task, _, fall = _near_upright()
-    config = Phase2Config(
-        episode_seconds=(fall - 5) * plant.dt,
-        until_decided=True,
-        success_hold=(fall - 10) * plant.dt,
-        stable_episodes=1,
-        verify_frozen=True,
-    )
+    config = _idle_config(plant, fall, stable_episodes=1, verify_frozen=True)
     controller = _Idle(LWPRModel.for_task(plant, task))
     learner = ClosedLoopLearner(plant, task, controller, config=config, rng=0)
     assert learner.episode().success and not learner.solved

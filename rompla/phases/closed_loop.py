@@ -360,13 +360,12 @@ class ClosedLoopLearner:
         """The model learns the last episode's transitions, or (``config.verify_frozen``) holds
         them back: a success's while its window is not full, and those of the episode that
         stopped learning (the controller that stops is the one that passed)."""
+        self.pending.extend(new.states, new.actions, new.next_states)
         window_open = len(self.history) - self.model_episode < self.config.stable_episodes
         passing = self.history[-1].success and window_open
         if self.config.verify_frozen and (passing or self.solved):
-            self.pending.extend(new.states, new.actions, new.next_states)
             return
         held, self.pending = self.pending, TransitionBuffer.empty(*self.pending.dims)
-        held.extend(new.states, new.actions, new.next_states)
         learn_transitions(
             self.model, self.data, held, replay_passes=self.config.replay_passes, rng=self.rng
         )

@@ -160,12 +160,6 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
     holds_per_horizon = max(1, round(task.horizon / (steps * plant.dt)))
     inputs = plant.state_dim + plant.action_dim
     action_half_range = float(np.max(np.asarray(plant.action_high) - plant.action_low) / 2)
-    mpc = GALMPCConfig(
-        mode="horizon",
-        K=0.0,
-        block_steps=steps,
-        horizon_ga=replace(GALMPCConfig().horizon_ga, max_generations=GA_GENERATIONS),
-    )
     # Goal-biased selection aims at a random point of the goal box, not its centre, and 16
     # expansions share each model call (see `rompla bench planner`).
     planner = BlindRRTConfig(
@@ -215,7 +209,12 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             # cart-pole (10 ms periods) missed the pole at the top of every swing-up and
             # caught it only on a second swing (suite return 726; 854 with three), and the
             # paper's cart-pole spent 4 % of its steps in re-plans' leads (none with three).
-            mpc=mpc,
+            mpc=GALMPCConfig(
+                mode="horizon",
+                K=0.0,
+                block_steps=steps,
+                horizon_ga=replace(GALMPCConfig().horizon_ga, max_generations=GA_GENERATIONS),
+            ),
             # A start fits a reference as closely as an execution must match its plan in
             # phase 1.  The advance tolerance (the goal box's weighted size) was tried: on the
             # mountain car, whose goal box spans every velocity, it let a standing car "fit"
