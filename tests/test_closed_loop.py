@@ -13,6 +13,7 @@ from rompla.control.controller import Controller, load_controller
 from rompla.control.galmpc import GALMPCConfig
 from rompla.control.replanning import Reference
 from rompla.control.smoothing import make_reference
+from rompla.learning.data import TransitionBuffer
 from rompla.learning.model import LWPRModel, TrueModel
 from rompla.phases.closed_loop import ClosedLoopLearner, EpisodeSummary, Phase2Config
 from rompla.phases.episodes import evaluate
@@ -231,6 +232,35 @@ def test_a_stop_is_decided_on_the_tasks_own_hold():
     assert model.n_samples_seen == 3 * (fall - 10) + 5  # every success learned at once
     learner.history[-1].full_hold = False
     assert not learner.solved
+
+
+def test_phase2_replays_what_the_model_learned_before(tmp_path):
+    """The transitions a model learned before phase 2 are replayed with phase 2's: after one
+    episode the model has seen them once, the episode's once, then both ``replay_passes``
+    more times; a resumed learner replays them too."""
+    plant, task, full, fall = _near_upright()
+    known = TransitionBuffer.empty(4, 1)
+    known.extend(full.states[:-1], full.actions, full.states[1:])
+    config = replace(_idle_config(plant, fall), replay_passes=2)
+
+    def episode_seen(learned):
+        model = LWPRModel.for_task(plant, task).update(
+            known.states, known.actions, known.next_states
+        )
+        learner = ClosedLoopLearner(
+            plant, task, _Idle(model), config=config, rng=0, learned=learned,
+            checkpoint_dir=tmp_path,
+        )  # fmt: skip
+        steps = learner.episode().steps
+        return model.n_samples_seen - len(known), steps, learner
+
+    seen, steps, learner = episode_seen(known)
+    assert seen == steps + 2 * (len(known) + steps)
+    np.testing.assert_array_equal(learner.data.states[: len(known)], known.states)
+    resumed = ClosedLoopLearner.resume(tmp_path, plant, task, config=config)
+    assert len(resumed.data) == len(known) + steps
+    alone, steps, _ = episode_seen(None)
+    assert alone == steps + 2 * steps
 
 
 def test_verify_frozen_learns_successes_only_when_the_streak_breaks(tmp_path):

@@ -313,6 +313,7 @@ def learn(
             rng=seed + 1,
             callback=callback,
             checkpoint_dir=phase2_dir,
+            learned=kipla.data,
         )
     try:
         learner.run()

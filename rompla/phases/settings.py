@@ -35,6 +35,9 @@ Its rules:
   phase 2 then ran all its 25 episodes (seed 0).  Re-planning ahead when a regulation leaves
   its predicted closed loop was tried and dropped too: it lowered a weakly learned controller's
   success from random starts from 83 % to 75 % (71 % when only late).
+- **Phase 2's model converges after each episode**: ten passes over all its transitions,
+  phase 1's too (see the comment below), since a balancing controller's data vary little
+  along the pole's angle.
 - **Learning noise.** Phase 2 learns under a force disturbance of a tenth of the largest action
   half-range, in the actuators' units (1 N for the paper's ±10 N cart), on plants that can be
   disturbed (``set_noise``).
@@ -95,6 +98,7 @@ MATCH_TOLERANCE = 0.15
 REPLAN_ATTEMPTS = 3
 GA_GENERATIONS = 3
 FINISHES = 2
+PHASE2_REPLAY_PASSES = 10
 
 
 @dataclass(frozen=True)
@@ -204,7 +208,17 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             learning_noise=NOISE_FRACTION_OF_ACTION * action_half_range
             if hasattr(plant, "set_noise")
             else 0.0,
-            replay_passes=2,
+            # Ten passes over all the model's transitions (phase 1's too: ClosedLoopLearner's
+            # ``learned``) after each episode, not two.  LWPR's
+            # incremental regressions converge slowly along an input that varies little in
+            # its receptive field: balancing, the pole's angle spans a twentieth of its
+            # sampling half-width, and after two passes the learned d(theta'')/d(theta) near
+            # upright was 58 % of the true one (9.3 against 15.9 1/s^2, where least squares on
+            # the same transitions gives 17.8).  The controller balanced, then let the cart
+            # drift until the pole fell: 28 % at 1 N (tuning seed 10), 100 % with the true
+            # model, and 100 % after ten more passes over the same data.  Passes cost
+            # computation, not interaction.
+            replay_passes=PHASE2_REPLAY_PASSES,
             # Three generations of the GA per control step, not one: with one, dm_control's
             # cart-pole (10 ms periods) missed the pole at the top of every swing-up and
             # caught it only on a second swing (suite return 726; 854 with three), and the
