@@ -7,9 +7,10 @@ from functools import partial
 import numpy as np
 import pytest
 
-from rompla.bench.generality import GRAVITY, draw, run, system, why
+from rompla.bench.generality import GRAVITY, draw, feasible, run, system, why
 from rompla.phases.pipeline import learn
 from rompla.phases.settings import derive_settings
+from rompla.planning import blind_rrt
 from rompla.sweeps.executor import LocalExecutor
 
 
@@ -135,3 +136,15 @@ def test_a_phase2_failure_says_why():
     assert why(result, None).endswith(
         "in the model at most 50 % of the noisy episodes did (a stop needs 95 %)"
     )
+
+
+def test_feasibility_is_decided_by_the_node_budget_not_the_clock(monkeypatch):
+    """A pendulum that can lift itself is feasible however slow the machine: with a clock
+    that jumps an hour per reading a time limit stops the planner at once, the default does
+    not."""
+    params = {"mass": 0.5, "length": 0.4, "torque_limit": 1.5 * 0.5 * GRAVITY * 0.4 / 2}
+    plant, task, _ = system("pendulum", params)
+    clock = iter(range(0, 10**9, 3600))
+    monkeypatch.setattr(blind_rrt.time, "perf_counter", lambda: float(next(clock)))
+    assert feasible(plant, task, seed=0)
+    assert not feasible(plant, task, seed=0, max_time_s=60.0)

@@ -114,9 +114,13 @@ def system(kind: str, params: dict) -> tuple[MujocoPlant, Task, float]:
     return plant, task, 0.1 * limit
 
 
-def feasible(plant: MujocoPlant, task: Task, *, seed: int, max_time_s: float = 60.0) -> bool:
+def feasible(plant: MujocoPlant, task: Task, *, seed: int, max_time_s: float | None = None) -> bool:
     """Blind-RRT reaches the goal with the true dynamics within a generous budget: five times
-    the derived node budget, within ``max_time_s``."""
+    the derived node budget (and ``max_time_s``, if given).
+
+    The verdict is the seed's alone by default: a wall-clock limit (60 s, once) made it the
+    machine's load's, and on a loaded machine four feasible cart-poles of the bench's draws
+    (9,600-14,000 nodes, 44-67 s) were replaced as infeasible."""
     planner_config = derive_settings(plant, task).kipla.planner
     config = replace(
         planner_config,
