@@ -209,15 +209,16 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             if hasattr(plant, "set_noise")
             else 0.0,
             # Ten passes over all the model's transitions (phase 1's too: ClosedLoopLearner's
-            # ``learned``) after each episode, not two.  LWPR's
-            # incremental regressions converge slowly along an input that varies little in
-            # its receptive field: balancing, the pole's angle spans a twentieth of its
-            # sampling half-width, and after two passes the learned d(theta'')/d(theta) near
-            # upright was 58 % of the true one (9.3 against 15.9 1/s^2, where least squares on
-            # the same transitions gives 17.8).  The controller balanced, then let the cart
-            # drift until the pole fell: 28 % at 1 N (tuning seed 10), 100 % with the true
-            # model, and 100 % after ten more passes over the same data.  Passes cost
-            # computation, not interaction.
+            # ``learned``) after each episode, not two over phase 2's.  LWPR's incremental
+            # regressions converge slowly along an input that varies little in its receptive
+            # field: balancing, the pole's angle spans a twentieth of its sampling half-width,
+            # and after two passes the learned d(theta'')/d(theta) near upright was 58 % of the
+            # true one (9.3 against 15.9 1/s^2, where least squares on the same transitions
+            # gives 17.8).  The controller balanced, then let the cart drift until the pole
+            # fell: 28 % at 1 N (tuning seed 10), 100 % with the true model, and 100 % after
+            # ten more passes over the same data.  Passes cost computation, not interaction.
+            # Ten passes in phase 1 too were tried and dropped: 140 s of phase-1 interaction
+            # over tuning seeds 10-15, against 119 s with two.
             replay_passes=PHASE2_REPLAY_PASSES,
             # Three generations of the GA per control step, not one: with one, dm_control's
             # cart-pole (10 ms periods) missed the pole at the top of every swing-up and
