@@ -1,6 +1,7 @@
 """The generality bench's draws, systems and bookkeeping (its learning is the pipeline's)."""
 
 import json
+import time
 from dataclasses import replace
 from functools import partial
 
@@ -10,7 +11,6 @@ import pytest
 from rompla.bench.generality import GRAVITY, draw, feasible, run, system, why
 from rompla.phases.pipeline import learn
 from rompla.phases.settings import derive_settings
-from rompla.planning import blind_rrt
 from rompla.sweeps.executor import LocalExecutor
 
 
@@ -145,6 +145,7 @@ def test_feasibility_is_decided_by_the_node_budget_not_the_clock(monkeypatch):
     params = {"mass": 0.5, "length": 0.4, "torque_limit": 1.5 * 0.5 * GRAVITY * 0.4 / 2}
     plant, task, _ = system("pendulum", params)
     clock = iter(range(0, 10**9, 3600))
-    monkeypatch.setattr(blind_rrt.time, "perf_counter", lambda: float(next(clock)))
+    # the planner reads its deadline from time.perf_counter: the whole process's clock
+    monkeypatch.setattr(time, "perf_counter", lambda: float(next(clock)))
     assert feasible(plant, task, seed=0)
     assert not feasible(plant, task, seed=0, max_time_s=60.0)

@@ -29,12 +29,12 @@ Its rules:
   12; over the reported seeds 0-8 it lifted seed 1 from 58 % to 98 %, but it stopped seeds
   7 and 8 at 67 % and 31 % (99 % and 100 % learning each success): three successes of a
   model that learned nothing from them are weak evidence, and the successes teach.  So it
-  is off.  A start box's stop
-  rule asks that none of them diverged from where the controller meant to go.  Asking it of
-  every task was tried and dropped: on dm_control's cart-pole, where re-plans ahead are common,
-  phase 2 then ran all its 25 episodes (seed 0).  Re-planning ahead when a regulation leaves
-  its predicted closed loop was tried and dropped too: it lowered a weakly learned controller's
-  success from random starts from 83 % to 75 % (71 % when only late).
+  is off.  A start box's stop rule asks that none of them diverged from where the controller
+  meant to go.  Asking it of every task was tried and dropped: on dm_control's cart-pole,
+  where re-plans ahead are common, phase 2 then ran all its 25 episodes (seed 0).
+  Re-planning ahead when a regulation leaves its predicted closed loop was tried and dropped
+  too: it lowered a weakly learned controller's success from random starts from 83 % to 75 %
+  (71 % when only late).
 - **Phase 2's model converges after each episode**: ten passes over all its transitions,
   phase 1's too (see the comment below), since a balancing controller's data vary little
   along the pole's angle.
