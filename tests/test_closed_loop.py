@@ -631,6 +631,32 @@ def test_imagined_episodes_are_the_controllers_episodes_in_the_model(mountain_ca
     assert learner.imagine(1) == 0.0
 
 
+@pytest.mark.parametrize("verify_frozen", [False, True])
+def test_the_imagined_episodes_judge_the_model_that_would_stop(mountain_car_learned, verify_frozen):
+    """After a success the model in the dreams is the one learning would end with: the one
+    that learned the success, or with verify_frozen (a stop holds its episode back) the
+    one it ran."""
+    plant, task = rompla.make("mountain-car")
+    controller = load_controller(mountain_car_learned)
+    config = Phase2Config(
+        episode_seconds=200.0,
+        until_decided=True,
+        stable_episodes=1,
+        imagined_episodes=1,
+        verify_frozen=verify_frozen,
+    )
+    learner = ClosedLoopLearner(plant, task, controller, config=config, rng=0)
+    before = controller.model.n_samples_seen
+    dreamt_with = []
+    imagine = learner.imagine
+    learner.imagine = lambda n: dreamt_with.append(controller.model.n_samples_seen) or imagine(n)
+    summary = learner.episode()
+    assert summary.success and summary.imagined_success == 1.0 and learner.solved
+    after = controller.model.n_samples_seen
+    assert dreamt_with == [after]
+    assert (after == before) is verify_frozen  # a frozen stop learned nothing from it
+
+
 def test_the_stop_rule_waits_for_the_imagined_episodes():
     plant, task, controller = _mc_reference_controller()
     config = Phase2Config(stable_episodes=2, imagined_episodes=4, imagined_success=0.75)

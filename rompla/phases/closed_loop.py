@@ -90,12 +90,15 @@ class Phase2Config:
         mse_rtol, mse_atol: see ``stable_episodes``; ``mse_atol`` (squared task-metric units)
             keeps differences among MSEs near zero from counting as instability.
         imagined_episodes: with > 0, the stable successes must also be confirmed in the model:
-            after them a copy of the controller runs this many episodes in the learned model
+            after them a copy of the controller, with the model learning would stop with (the
+            one that learned the last success; with ``verify_frozen``, the one they ran), runs
+            this many episodes in that model
             (:class:`~rompla.plants.model_plant.ModelPlant`) under the learning noise, and
             learning ends only if at least ``imagined_success`` of them succeed: many noisy
             episodes at no cost in real interaction.  The model judges its own controller, and
-            may be optimistic: on rompla's tuning seeds it never disagreed with the real
-            episodes, so the derived settings leave it off.
+            is optimistic where it is biased (it may underrate an instability it has seen
+            little of), so the derived settings leave it off: see
+            :mod:`rompla.phases.settings`.
         imagined_success: see ``imagined_episodes``.
         learning_noise: force-disturbance std during learning episodes (the plant's units);
             0 learns in the nominal system.
@@ -339,9 +342,15 @@ class ClosedLoopLearner:
         self.history.append(summary)
         previous = self.history[-2].successes_in_a_row if len(self.history) > 1 else 0
         summary.successes_in_a_row = previous + 1 if summary.success else 0
-        if self.config.imagined_episodes and self._stable():
-            summary.imagined_success = self.imagine(self.config.imagined_episodes)
-        self._learn(run_transitions(record.states, record.actions, valid=record.valid))
+        new = run_transitions(record.states, record.actions, valid=record.valid)
+        # The imagined episodes judge the controller learning would return: its model has
+        # learned this episode, or, holding a stop's window back (verify_frozen), not.
+        if self.config.verify_frozen:
+            self._confirm(summary)
+            self._learn(new)
+        else:
+            self._learn(new)
+            self._confirm(summary)
         summary.model_rfs = model_size(self.model)
         summary.pending_steps = len(self.pending)
         summary.wall_s = time.perf_counter() - start
@@ -352,6 +361,11 @@ class ClosedLoopLearner:
         if self.callback is not None:
             self.callback(self, summary, record)
         return summary
+
+    def _confirm(self, summary: EpisodeSummary) -> None:
+        """Run the stop rule's imagined episodes after a stable run of successes."""
+        if self.config.imagined_episodes and self._stable():
+            summary.imagined_success = self.imagine(self.config.imagined_episodes)
 
     def _episode_task(self) -> Task:
         """The task the next episode is judged by: the learning task, but the task itself once

@@ -21,20 +21,25 @@ Its rules:
   learned to balance (25 episodes, 21 % at 1 N, against 99 % with whole episodes) and seeds
   3 and 7 stopped at 81 % and 68 %: the model needs the balancing that whole episodes show.
 - **Phase 2 stops after three stable successes in a row** (not five): with episodes that end
-  once decided, the stop rule's proof was most of phase 2's interaction.  The stop rule tests
-  a controller that changes as it tests it (the model learns each success), and it passed
-  one that then held 28 % at 1 N (tuning seed 10).  Holding the successes back until their
-  window of three passes or fails, so that all three run the model that stops
-  (``Phase2Config.verify_frozen``), held 98 % there with the same episodes, and 100 % on seed
-  12; over the reported seeds 0-8 it lifted seed 1 from 58 % to 98 %, but it stopped seeds
-  7 and 8 at 67 % and 31 % (99 % and 100 % learning each success): three successes of a
-  model that learned nothing from them are weak evidence, and the successes teach.  So it
-  is off.  A start box's stop rule asks that none of them diverged from where the controller
-  meant to go.  Asking it of every task was tried and dropped: on dm_control's cart-pole,
-  where re-plans ahead are common, phase 2 then ran all its 25 episodes (seed 0).
-  Re-planning ahead when a regulation leaves its predicted closed loop was tried and dropped
-  too: it lowered a weakly learned controller's success from random starts from 83 % to 75 %
-  (71 % when only late).
+  once decided, the stop rule's proof was most of phase 2's interaction.  Fewer real successes
+  confirmed by noisy episodes in the learned model were tried and dropped (see the comment
+  below): the model judges its own controller kindly.  The stop rule tests a controller that
+  changes as it tests it (the model learns each success), and it passed one that then held 28 %
+  at 1 N (tuning seed 10).  Holding the successes back until their window of three passes or
+  fails, so that all three run the model that stops (``Phase2Config.verify_frozen``), held 98 %
+  there with the same episodes, and 100 % on seed 12; over the reported seeds 0-8 it lifted seed
+  1 from 58 % to 98 %, but it stopped seeds 7 and 8 at 67 % and 31 % (99 % and 100 % learning
+  each success): three successes of a model that learned nothing from them are weak evidence,
+  and the successes teach.  So it is off.  A start box's stop rule asks that none of them diverged
+  from where the controller meant to go.  Asking it of every task was tried and dropped: on
+  dm_control's cart-pole, where re-plans ahead are common, phase 2 then ran all its 25 episodes
+  (seed 0).  Re-planning ahead when a regulation leaves its predicted closed loop was tried and
+  dropped too: it lowered a weakly learned controller's success from random starts from 83 % to
+  75 % (71 % when only late).  So was regulating instead of re-planning once the reference had
+  ended (a swing-up that overshot the top): dm_control's seed-3 controller scored 853 instead of
+  840 over 20 suite episodes, and from random starts tuning seeds 10-13 held 100 / 100 / 98 /
+  100 % instead of 98 / 96 / 98 / 100 %, but phase 2 on tuning seed 13 took 139 s instead
+  of 40 s, successes and falls alternating.
 - **Phase 2's model converges after each episode**: ten passes over all its transitions,
   phase 1's too (see the comment below), since a balancing controller's data vary little
   along the pole's angle.
@@ -193,12 +198,18 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             episode_seconds=task.horizon,
             until_decided=True,
             # Three stable successes in a row.  Two passed controllers that then held 96-98 %
-            # at 1 N; five spent 50 s of balancing for nothing more.  Twenty
-            # noisy episodes in the learned model on top of two or three (imagined_episodes)
-            # never disagreed with the real ones on the tuning seeds, so they are off.  One
-            # real success confirmed by them instead saved 20 s of interaction on each of
-            # seeds 10-12, but the model vouched for a controller that then held 86 % (seed
-            # 12; 100 % after three real successes): it judges its own controller kindly.
+            # at 1 N; five spent 50 s of balancing for nothing more.  Fewer real successes,
+            # each confirmed by twenty noisy episodes in the learned model (imagined_episodes,
+            # with the model that learned the last success), were tried and dropped.  Two
+            # took 25-38 s of phase 2 on tuning seeds 10-15 (100 % at 1 N on all six; three
+            # took 37-48 s on seeds 10-13), and 57.2 s in all on reported seed 0 against 67.2,
+            # but on dm_control's cart-pole (seed 0) they stopped after 3 episodes on a
+            # controller that re-planned in a third of the suite's episodes and scored 792
+            # (864 after 7 episodes).  One took 13-28 s, but where the first episode already
+            # succeeded it passed controllers that held 28 % and 34 %: after one episode of
+            # balancing the model's d(theta'')/d(theta) near upright was 10.9 against the true
+            # 15.9, and a model that underrates the pole's instability dreams of a controller
+            # that holds it; noise in the dreams cannot show that.
             stable_episodes=3,
             # Tracking MSEs that differ by less than half the phase-1 match tolerance, squared,
             # differ by noise: without it, episodes that end at the mountain car's flag (MSEs
