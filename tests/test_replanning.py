@@ -318,6 +318,37 @@ def test_a_diverged_episode_replans_ahead_and_reaches_the_goal(cartpole) -> None
     assert np.all(task.is_goal(tail[-1:])) and np.all(task.holds(tail))
 
 
+def test_past_the_references_end_a_re_plan_leads_one_block(cartpole) -> None:
+    """A swing-up that overshot the top after the reference ended: the target is the goal,
+    so the lead run open loop is one block of the horizon plan, not all of it, and GAL-MPC
+    (on the true model) catches the pole."""
+    plant, task = cartpole
+    controller = _true_controller(plant, task)
+    overshot = np.array([0.3, 2.5, -2.0, -0.4])  # past upright, the cart running left
+    assert not task.is_goal(overshot)
+    end, middle = controller.reference.last, controller.reference.last // 2
+    lead = {}
+    for index in (end, middle):
+        controller.reset(task.start)
+        controller.reference.reset(index=index)
+        state = plant.reset(overshot)
+        controller.act(state)
+        assert controller.reference.distance(controller.reference.point, state) > 0.45
+        assert controller.episode_diverged and controller.planning_ahead
+        lead[index] = 1 + len(controller._ahead.actions)  # the first is acted on already
+    assert lead[end] == controller.config.block_steps
+    assert lead[middle] == len(controller.last_plan)  # mid-reference: the whole plan
+    controller.reset(task.start)
+    controller.reference.reset(index=end)
+    state, states = plant.reset(overshot), []
+    for _ in range(150):
+        state, valid = plant.step(controller.act(state))
+        assert valid
+        states.append(state)
+    tail = np.array(states[-50:])
+    assert np.all(task.is_goal(tail)) and np.all(task.holds(tail))
+
+
 def test_planning_ahead_uses_the_planners_fast_predictions(mountain_car_learned, monkeypatch):
     """A re-plan ahead predicts its lead as its planner does, in LWPR's local-linear form: the
     exact form's typed list compiles in a new process, which stalled the first re-plan by over

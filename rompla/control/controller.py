@@ -225,7 +225,13 @@ class Controller(GALMPC):
         says they lead.  The lead is predicted as the tree grows, by the planner's fast
         predictions: the model's exact path views LWPR's state in a numba typed list, whose
         methods compile in every new process, and the first re-plan then took over a second."""
-        actions = self.last_plan[: self.replan.lead_periods]
+        periods = self.replan.lead_periods
+        if self.reference.index >= self.reference.last:
+            # Past the reference's end the target is the goal, and near an unstable goal a
+            # whole horizon run open loop lets the system fall: on dm_control's cart-pole a
+            # pole that overshot upright fell during the leads (return 682, against 861-868).
+            periods = min(periods or self.config.block_steps, self.config.block_steps)
+        actions = self.last_plan[:periods]
         planner = replanner(self.model, self.task, self.bounds, self.replan.planner, self.rng)
         root = rollout(planner.model, state[None], actions[:, None])[-1, 0]
         if not (np.all(np.isfinite(root)) and self.bounds.contains(root)):

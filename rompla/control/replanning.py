@@ -25,7 +25,9 @@ expansions per control period (or, with ``step_budget_s``, in what each period l
 wall clock), and at the end of the lead tracks the path found (unsmoothed: smoothing
 takes longer than a period) if the tree reached the goal and the state is where the model said
 (within ``fit_tolerance`` of the tree's root); else it regulates to the goal and plans ahead
-again while ``max_replans`` allow.
+again while ``max_replans`` allow.  Past the reference's end, where the target is the goal, the
+lead is one block of GAL-MPC's plan at most (``GALMPCConfig.block_steps``): near an unstable
+goal a second of open loop lets the system fall.
 """
 
 from __future__ import annotations
@@ -74,7 +76,8 @@ class ReplanConfig:
             the selected reference point (the task's weighted metric); None: never.  Horizon
             mode only.
         lead_periods: control periods between the divergence and the new reference's start
-            (None: the controller's whole horizon plan).
+            (None: the controller's whole horizon plan); past the reference's end, one
+            block of the plan at most.
         lead_batches: batches of expansions (``planner.batch_size`` each) grown per control
             period of the lead: a fixed share, so that the same seed gives the same run on any
             machine (3 x 16 nodes took a median of 4.8 ms with the main job's controller here).
