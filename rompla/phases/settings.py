@@ -39,7 +39,9 @@ Its rules:
   ended (a swing-up that overshot the top): dm_control's seed-3 controller scored 853 instead of
   840 over 20 suite episodes, and from random starts tuning seeds 10-13 held 100 / 100 / 98 /
   100 % instead of 98 / 96 / 98 / 100 %, but phase 2 on tuning seed 13 took 139 s instead
-  of 40 s, successes and falls alternating.
+  of 40 s, successes and falls alternating.  A re-plan there that leads one block, not a
+  whole horizon (:mod:`rompla.control.replanning`), gave 862 and 100 / 100 / 100 / 100 %, and
+  phase 2 on seeds 10-13 took 40.0 / 40.0 / 40.0 / 50.5 s (36.8 / 47.7 / 45.1 / 39.8 before).
 - **Phase 2's model converges after each episode**: ten passes over all its transitions,
   phase 1's too (see the comment below), since a balancing controller's data vary little
   along the pole's angle.
