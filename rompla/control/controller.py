@@ -230,7 +230,8 @@ class Controller(GALMPC):
             # Past the reference's end the target is the goal, and near an unstable goal a
             # whole horizon run open loop lets the system fall: on dm_control's cart-pole a
             # pole that overshot upright fell during the leads (return 682, against 861-868).
-            periods = min(periods or self.config.block_steps, self.config.block_steps)
+            block = self.config.block_steps
+            periods = block if periods is None else min(periods, block)
         actions = self.last_plan[:periods]
         planner = replanner(self.model, self.task, self.bounds, self.replan.planner, self.rng)
         root = rollout(planner.model, state[None], actions[:, None])[-1, 0]
