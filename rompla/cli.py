@@ -372,6 +372,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 executor=executor,
                 rows_path=args.rows,
                 on_row=lambda row: print(bench.format_row(row), file=sys.stderr, flush=True),
+                settings_path=args.settings,
             )
         if args.png:
             from rompla.viz.plots import plot_learning_curves
@@ -574,6 +575,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="pipeline: scoring episodes per point of the learning curve",
     )
     p.add_argument("--png", metavar="PATH", help="pipeline: the learning curves' figure")
+    p.add_argument(
+        "--settings",
+        metavar="FILE",
+        help="pipeline: a settings file over each task's derived settings (as `rompla learn`)",
+    )
     p.add_argument("--bench-seed", type=int, default=2026, help="generality: the draws' seed")
     p.add_argument("--per-kind", type=int, default=10, help="generality: systems of each kind")
     p.add_argument(

@@ -25,7 +25,7 @@ def test_a_row_counts_all_interaction_and_scores_copies(mountain_car_learned):
     assert 0.0 <= row["final"]["success"] <= 1.0
 
 
-def _fake(task, seed, episodes, curve_episodes):
+def _fake(task, seed, episodes, curve_episodes, settings_path=None):
     total = 10.0 * (seed + 1)
     return {
         "task": task,
@@ -67,3 +67,25 @@ def test_medians_and_a_resumed_run(tmp_path):
 def test_dm_control_runs_on_its_fixed_seeds():
     assert pipeline.seeds_of("dmc:cartpole-swingup", 8) == [0, 1, 2, 3, 50, 51, 52, 53]
     assert pipeline.seeds_of("cartpole-swingup", 3) == [0, 1, 2]
+
+
+def test_a_settings_file_reaches_every_job(tmp_path):
+    """Oracle: the file's one-iteration budget bounds phase 1, the other fields derived."""
+    path = tmp_path / "s.toml"
+    path.write_text("[kipla]\nmax_iterations = 1\n")
+    row = pipeline.learn_one("mountain-car", 0, 1, 1, str(path))
+    assert row["phase1_iterations"] == 1
+    seen = []
+
+    def job(task, seed, episodes, curve_episodes, settings_path):
+        seen.append(settings_path)
+        return _fake(task, seed, episodes, curve_episodes)
+
+    rows = tmp_path / "rows.jsonl"
+    kwargs = dict(tasks=("mountain-car",), seeds=2, executor=LocalExecutor(1), rows_path=rows)
+    pipeline.run(**kwargs, settings_path=path, job=job)
+    assert seen == [str(path), str(path)]
+    with pytest.raises(ValueError, match="another bench run"):  # rows of other settings
+        pipeline.run(**kwargs, job=job)
+    with pytest.raises(FileNotFoundError, match="settings file"):
+        pipeline.run(**kwargs, settings_path=tmp_path / "none.toml", job=job)

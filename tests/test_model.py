@@ -80,9 +80,17 @@ def test_held_predictions_keep_a_diverged_branch_invalid():
 STRUCTURED = ModelStructure(
     inputs=("theta", "theta_dot"), kinematic=(("theta", "theta_dot"), ("x", "x_dot"))
 )
+CIRCULAR = ModelStructure(
+    inputs=("theta", "theta_dot"),
+    kinematic=(("theta", "theta_dot"), ("x", "x_dot")),
+    circular=("theta",),
+)
+STRUCTURES = pytest.mark.parametrize(
+    "structure", [None, STRUCTURED, CIRCULAR], ids=["paper", "structured", "circular"]
+)
 
 
-@pytest.mark.parametrize("structure", [None, STRUCTURED], ids=["paper", "structured"])
+@STRUCTURES
 def test_a_compiled_rollout_is_stepping_the_model_bit_for_bit(cartpole, cart_data, structure):
     """Oracle: each period's ``predict_next`` fed back to it, along action sequences that vary
     per period, from starts all over the sampling box (angles wrap on the way)."""
@@ -103,7 +111,7 @@ def test_a_compiled_rollout_is_stepping_the_model_bit_for_bit(cartpole, cart_dat
     np.testing.assert_array_equal(model.rollout(starts, sequences), predicted)
 
 
-@pytest.mark.parametrize("structure", [None, STRUCTURED], ids=["paper", "structured"])
+@STRUCTURES
 def test_fast_predictions_equal_the_models_to_rounding(cartpole, cart_data, structure):
     """Oracle: the bit-for-bit rollout; the local-linear form (what re-planning steps with)
     equals it to 1e-9, widths included, through every entry point a planner uses."""
@@ -178,16 +186,7 @@ def test_untrained_model_predicts_no_change_with_no_confidence(cartpole):
     np.testing.assert_array_equal(std[0], task.sample_high - task.sample_low)
 
 
-@pytest.mark.parametrize(
-    "structure",
-    [
-        None,
-        ModelStructure(
-            inputs=("theta", "theta_dot"), kinematic=(("theta", "theta_dot"), ("x", "x_dot"))
-        ),
-    ],
-    ids=["paper", "structured"],
-)
+@STRUCTURES
 def test_learns_cartpole_transitions(cart_data, structure):
     plant, task, states, actions, nxt = cart_data
     model = LWPRModel.for_task(plant, task, structure=structure, init_D=5.0, w_gen=0.2)
@@ -216,9 +215,43 @@ def test_structure_integrates_positions_and_ignores_dropped_inputs(cart_data):
     np.testing.assert_allclose(again[:, 2] - moved[:, 2], pred[:, 2] - states[:20, 2], atol=1e-12)
 
 
+def test_a_circular_angle_is_one_input_across_its_wrap(cart_data):
+    """Oracle: theta = pi - e and -pi + e are states 2e apart, so a model of a smooth system
+    predicts nearly the same rates at both.  The plain model's inputs are 2 pi apart there."""
+    plant, task, states, actions, nxt = cart_data
+    model = LWPRModel.for_task(plant, task, structure=CIRCULAR, init_D=5.0, w_gen=0.2)
+    model.update(states, actions, nxt)
+    assert model.lwpr_.n_in == 4  # sin, cos, theta_dot, u
+    rng = np.random.default_rng(3)
+    near = task.sample(rng, 50)
+    u = rng.uniform(-10, 10, (50, 1))
+    below, above = near.copy(), near.copy()
+    below[:, 0], above[:, 0] = np.pi - 1e-6, -np.pi + 1e-6
+    rate_below = task.difference(model.predict_next(below, u), below)
+    rate_above = task.difference(model.predict_next(above, u), above)
+    np.testing.assert_allclose(rate_below, rate_above, atol=1e-4)
+    x = model._x(near, u)
+    np.testing.assert_allclose(x[:, 0] ** 2 + x[:, 1] ** 2, 1.0)
+    np.testing.assert_array_equal(model.lwpr_._norm_in[:2], [1.0, 1.0])
+
+
+@pytest.mark.parametrize(
+    "structure",
+    [
+        ModelStructure(circular=("theta_dot",)),  # not periodic
+        ModelStructure(inputs=("theta_dot",), circular=("theta",)),  # not an input
+    ],
+    ids=["not-periodic", "not-an-input"],
+)
+def test_only_periodic_inputs_are_circular(cartpole, structure):
+    plant, task = cartpole
+    with pytest.raises(ValueError, match="circular must name periodic model inputs"):
+        LWPRModel.for_task(plant, task, structure=structure)
+
+
 def test_save_load_round_trip(cart_data, tmp_path):
     plant, task, states, actions, nxt = cart_data
-    structure = ModelStructure(kinematic=(("theta", "theta_dot"),))
+    structure = ModelStructure(kinematic=(("theta", "theta_dot"),), circular=("theta",))
     model = LWPRModel.for_task(plant, task, structure=structure, init_D=4.0)
     model.update(states[:500], actions[:500], nxt[:500])
     model.save(tmp_path / "m.npz")

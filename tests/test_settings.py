@@ -1,6 +1,7 @@
 """Settings derived from the plant and the task: no name matters, the MJCF's facts do."""
 
 from dataclasses import replace
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -84,10 +85,13 @@ def test_structure_of_the_cartpole_by_name_whatever_the_order():
     assert s.kinematic == (("theta", "theta_dot"), ("x", "x_dot"))
     # the cart's position never matters; its speed only through 0.5 mN of friction: dropped
     assert s.inputs == ("theta", "theta_dot")
+    assert s.circular == ()  # off unless asked for
+    assert derive_structure(plant, task, circular=True).circular == ("theta",)
     dmc, dmc_task = rompla.make("dmc:cartpole-swingup")
     d = derive_structure(dmc, dmc_task)
     assert d.inputs == ("hinge_1", "hinge_1_dot")
     assert set(d.kinematic) == {("slider", "slider_dot"), ("hinge_1", "hinge_1_dot")}
+    assert derive_structure(dmc, dmc_task, circular=True).circular == ("hinge_1",)
 
 
 CART = """
@@ -154,6 +158,22 @@ def test_structure_keeps_what_the_model_makes_matter():
     assert derive_structure(moving, _box_task(moving, np.full(6, 3.0))).inputs is None
 
 
+@pytest.mark.parametrize(
+    ("hinge", "circular"),
+    [
+        ('axis="0 1 0"', ("hinge",)),
+        ('axis="0 1 0" stiffness="0.2"', ()),  # a spring: the angle itself matters
+        ('axis="0 1 0" range="-1 1"', ()),  # limited: not periodic
+    ],
+    ids=["free", "spring", "limited"],
+)
+def test_a_hinge_is_circular_when_only_its_rotation_acts(hinge, circular):
+    xml = CART.replace('axis="0 1 0"/>', f"{hinge}/>").format(damping=0.0, stiffness=0.0)
+    plant = rompla.MujocoPlant(mujoco.MjModel.from_xml_string(xml))
+    task = _box_task(plant, np.array([2.0, 1.0, 3.0, 3.0]))
+    assert derive_structure(plant, task, circular=True).circular == circular
+
+
 def test_settings_files_round_trip_and_name_bad_fields(tmp_path):
     plant, task = rompla.make("cartpole-swingup")
     settings = derive_settings(plant, task)
@@ -168,6 +188,14 @@ def test_settings_files_round_trip_and_name_bad_fields(tmp_path):
     assert loaded.kipla.max_iterations == 7 and loaded.kipla.planner.hold_steps == (2, 3)
     assert loaded.phase2.mpc.horizon_ga.max_generations == 2
     assert loaded.structure.kinematic == (("x", "x_dot"),)
+    # one field of the derived structure replaced, the others kept
+    circular = tmp_path / "c.toml"
+    circular.write_text('[structure]\ncircular = ["theta"]\n')
+    on = load_settings(circular, base=settings)
+    assert on.structure == replace(settings.structure, circular=("theta",))
+    example = load_settings(Path(__file__).parents[1] / "examples" / "circular.toml", base=settings)
+    assert example.structure == on.structure
+    assert (example.phase2.stable_episodes, example.phase2.imagined_episodes) == (1, 20)
     for text, match in [
         (
             "[kipla]\nmax_iteration = 7\n",

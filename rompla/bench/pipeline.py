@@ -1,6 +1,7 @@
 """``rompla bench pipeline``: all the real interaction RoMPLA needs, and what its controller does.
 
-Per task and seed, learning from scratch (both phases, the derived settings):
+Per task and seed, learning from scratch (both phases, the derived settings, or a settings
+file over them: ``--settings FILE``, as ``rompla learn`` takes it):
 
 - the seconds of interaction with the plant while learning, by phase: every step of phase 1's
   executions and of phase 2's episodes, counted by the learners (``real_interaction_s``);
@@ -30,6 +31,7 @@ from rompla.bench.scoring import score
 from rompla.control.controller import Controller
 from rompla.phases.closed_loop import ClosedLoopLearner
 from rompla.phases.pipeline import learn
+from rompla.phases.settings import derive_settings, load_settings
 from rompla.sweeps.executor import Executor
 from rompla.tasks.registry import make
 
@@ -46,9 +48,19 @@ def seeds_of(task_name: str, seeds: int) -> list[int]:
     return list(range(seeds))
 
 
-def learn_one(task_name: str, seed: int, episodes: int, curve_episodes: int) -> dict:
-    """One row: learn ``task_name`` from scratch with ``seed``, its curve, its final score."""
+def learn_one(
+    task_name: str,
+    seed: int,
+    episodes: int,
+    curve_episodes: int,
+    settings_path: str | None = None,
+) -> dict:
+    """One row: learn ``task_name`` from scratch with ``seed``, its curve, its final score;
+    with ``settings_path``, the settings that file gives over the derived ones."""
     plant, task = make(task_name)
+    settings = None
+    if settings_path is not None:
+        settings = load_settings(settings_path, base=derive_settings(plant, task))
     curve: list[dict] = []
     scoring_s = 0.0  # the curve's scoring inside learn(), not part of its wall clock
 
@@ -66,7 +78,7 @@ def learn_one(task_name: str, seed: int, episodes: int, curve_episodes: int) -> 
         curve.append(point(learner.controller, summary.real_interaction_s, summary.episode))
 
     start = time.perf_counter()
-    result = learn(plant, task, seed=seed, on_episode=on_episode)
+    result = learn(plant, task, settings=settings, seed=seed, on_episode=on_episode)
     wall = time.perf_counter() - start - scoring_s
     s = result.summary
     if result.controller is not None:  # the controller as phase 1 left it
@@ -112,7 +124,8 @@ def run(
     executor: Executor | None = None,
     rows_path: str | os.PathLike | None = None,
     on_row: Callable[[dict], None] | None = None,
-    job: Callable[[str, int, int, int], dict] = learn_one,
+    settings_path: str | os.PathLike | None = None,
+    job: Callable[[str, int, int, int, str | None], dict] = learn_one,
 ) -> dict:
     """Learn every task on its first ``seeds`` seeds (dm_control: at most 8).
 
@@ -125,14 +138,21 @@ def run(
         rows_path: a JSON-lines file each finished row is appended to; a run given the file of
             an interrupted one goes on where it stopped.
         on_row: called with each finished row (e.g. to print it).
-        job: ``(task, seed, episodes, curve_episodes) -> row`` (default :func:`learn_one`).
+        settings_path: a settings file over every task's derived settings (None: those).
+        job: ``(task, seed, episodes, curve_episodes, settings_path) -> row`` (default
+            :func:`learn_one`).
 
     Returns:
         The options, the rows by task and seed, and per task the medians (:func:`summarise`).
     """
     if seeds < 1 or episodes < 1 or curve_episodes < 1:
         raise ValueError("seeds, episodes and curve_episodes must be >= 1")
+    settings = None if settings_path is None else str(settings_path)
+    if settings is not None:
+        load_settings(settings)  # a bad file fails here, not in every job
     header = {"bench": "pipeline", "episodes": episodes, "curve_episodes": curve_episodes}
+    if settings is not None:  # rows learned with other settings are another run's
+        header["settings"] = settings
     rows_file = RowsFile(rows_path, header, key=lambda row: (row["task"], row["seed"]))
     keys = [(t, s) for t in tasks for s in seeds_of(t, seeds)]
 
@@ -140,7 +160,8 @@ def run(
         return {"task": key[0], "seed": key[1], "learned": False, "error": str(err)}
 
     ordered = run_rows(
-        rows_file, keys, job, lambda key: (*key, episodes, curve_episodes), executor=executor,
+        rows_file, keys, job, lambda key: (*key, episodes, curve_episodes, settings),
+        executor=executor,
         on_row=on_row, failed=failed,
     )  # fmt: skip
     return {**header, "rows": ordered, "summary": summarise(ordered)}

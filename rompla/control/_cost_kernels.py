@@ -76,21 +76,21 @@ def _population(state, plans, block_of_step, targets, model, cost, costs, first,
     # ``want_std`` a constant of each entry point: the loop without the confidence is half as
     # long, and only the one a cost uses is compiled (each takes ~20 s).
     # Every array out of its tuple once, here: see _local_form.activations.
-    inputs, learned, kinematic, dt, periodic, norm_in, norm_out, cap, form = model
+    inputs, circular, learned, kinematic, dt, periodic, norm_in, norm_out, cap, form = model
     weights, d, K, task_periodic, rail, low, high, rail_penalty = cost
     for p in prange(plans.shape[0]):
         _plan_cost(
-            p, state, plans, block_of_step, targets, inputs, learned, kinematic, dt, periodic,
-            norm_in, norm_out, cap, form, weights, d, K, task_periodic, rail, low, high,
+            p, state, plans, block_of_step, targets, inputs, circular, learned, kinematic, dt,
+            periodic, norm_in, norm_out, cap, form, weights, d, K, task_periodic, rail, low, high,
             rail_penalty, costs, first, want_std,
         )  # fmt: skip
 
 
 @njit(cache=True, inline="always")
 def _plan_cost(
-    p, state, plans, block_of_step, targets, inputs, learned, kinematic, dt, periodic, norm_in,
-    norm_out, cap, form, weights, d, K, task_periodic, rail, low, high, rail_penalty, costs,
-    first, want_std,
+    p, state, plans, block_of_step, targets, inputs, circular, learned, kinematic, dt, periodic,
+    norm_in, norm_out, cap, form, weights, d, K, task_periodic, rail, low, high, rail_penalty,
+    costs, first, want_std,
 ):  # fmt: skip
     """Plan ``p``'s summed cost into ``costs[p]`` and its first predicted state into
     ``first[p]``."""
@@ -108,8 +108,8 @@ def _plan_cost(
         for j in range(nx):
             x[j] = nxt[j]
         local_period(
-            x, plans[p, block_of_step[t]], inputs, learned, kinematic, dt, periodic,
-            norm_in, norm_out, cap, form, want_std, ws, xn, nxt, std,
+            x, plans[p, block_of_step[t]], inputs, circular, learned, kinematic, dt,
+            periodic, norm_in, norm_out, cap, form, want_std, ws, xn, nxt, std,
         )  # fmt: skip
         if t == 0:
             for j in range(nx):

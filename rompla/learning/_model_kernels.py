@@ -8,7 +8,7 @@ operation, so a rollout equals stepping the model bit for bit.
 
 A model reaches the kernels as one tuple, ``LWPRModel.compiled()``::
 
-    (inputs, learned, kinematic, dt, periodic, norm_in, norm_out, cap, prediction)
+    (inputs, circular, learned, kinematic, dt, periodic, norm_in, norm_out, cap, prediction)
 
 (see :func:`step`), ``prediction`` being LWPR's state ``(subs, n_rfs, flags, cutoff)`` for
 :func:`step`, bit for bit ``predict_next``, or its local-linear form (:mod:`._local_form`) for
@@ -31,19 +31,28 @@ TWO_PI = 2 * np.pi
 @njit(cache=True)
 def workspace(model):
     """Scratch arrays of :func:`step`."""
-    n_in = model[5].size
-    width = max(1, model[8][1].max())
+    n_in = model[6].size
+    width = max(1, model[9][1].max())
     xn, xc, xu, s = np.empty(n_in), np.empty(n_in), np.empty(n_in), np.empty(n_in)
     return xn, xc, xu, np.empty(width, dtype=np.int64), np.empty(width), s
 
 
 @njit(cache=True, inline="always")
-def normalised_input(x, u, inputs, norm_in, xn):
-    """The model's input ``(x[inputs], u) / norm_in`` into ``xn``."""
-    for j in range(inputs.size):
-        xn[j] = x[inputs[j]] / norm_in[j]
-    for j in range(u.size):
-        xn[inputs.size + j] = u[j] / norm_in[inputs.size + j]
+def normalised_input(x, u, inputs, circular, norm_in, xn):
+    """The model's input ``(x[inputs], u) / norm_in`` into ``xn``, a ``circular`` input as
+    its sine and cosine (``LWPRModel._x``)."""
+    j = 0
+    for k in range(inputs.size):
+        v = x[inputs[k]]
+        if circular[k]:
+            xn[j] = np.sin(v) / norm_in[j]
+            xn[j + 1] = np.cos(v) / norm_in[j + 1]
+            j += 2
+        else:
+            xn[j] = v / norm_in[j]
+            j += 1
+    for k in range(u.size):
+        xn[j + k] = u[k] / norm_in[j + k]
 
 
 @njit(cache=True, inline="always")
@@ -78,20 +87,21 @@ def integrate(x, kinematic, dt, periodic, cap, want_std, nxt, std):
 def step(x, u, model, want_std, ws, nxt, std):
     """One control period of the model from state ``x`` (nx,) under action ``u`` (nu,).
 
-    The model: input ``(x[inputs], u) / norm_in``; output ``d`` (LWPR sub-model ``subs[d]``
+    The model: input ``(x[inputs], u) / norm_in`` (``circular`` inputs as their sine and
+    cosine); output ``d`` (LWPR sub-model ``subs[d]``
     with ``n_rfs[d]`` RFs) is the rate of state ``learned[d]`` in units of ``norm_out[d]``;
     each ``kinematic`` pair (position, velocity) integrates the position by the trapezoid
     rule; ``periodic`` dimensions are wrapped into [-pi, pi); the confidence (state units, if
     ``want_std``) is capped at ``cap``.  Writes ``nxt`` and ``std`` (nx,); ``x`` is not
     changed (it may not alias ``nxt``).
     """
-    inputs, learned, kinematic, dt, periodic, norm_in, norm_out, cap, prediction = model
+    inputs, circular, learned, kinematic, dt, periodic, norm_in, norm_out, cap, prediction = model
     subs, n_rfs, flags, cutoff = prediction
     xn, xc, xu, cand, qs, s = ws
     diag = flags[F_DIAG] != 0
     kern = flags[F_KERNEL]
     q_max = _q_limit(cutoff, kern)
-    normalised_input(x, u, inputs, norm_in, xn)
+    normalised_input(x, u, inputs, circular, norm_in, xn)
     for j in range(x.size):
         nxt[j] = x[j]
     for d in range(learned.size):
@@ -130,15 +140,15 @@ def rollout(states, actions, model, want_std, out, out_std):
 
 @njit(cache=True, inline="always")
 def local_period(
-    x, u, inputs, learned, kinematic, dt, periodic, norm_in, norm_out, cap, form, want_std,
-    ws, xn, nxt, std,
+    x, u, inputs, circular, learned, kinematic, dt, periodic, norm_in, norm_out, cap, form,
+    want_std, ws, xn, nxt, std,
 ):  # fmt: skip
     """:func:`step` with the local-linear form ``form`` (:mod:`._local_form`) and its
     workspace ``ws``; ``xn`` (n_in,) is scratch.  The model's tuple comes unpacked: a kernel
     takes every array out of its tuples once, before its loops."""
     offsets, centres_t, metric_t, metric, c0, b, mean, Q, F, diag, kern, cutoff = form
     w_all, w_act, active, xm = ws
-    normalised_input(x, u, inputs, norm_in, xn)
+    normalised_input(x, u, inputs, circular, norm_in, xn)
     _local_form.activations(xn, centres_t, metric_t, metric, diag, kern, cutoff, w_all)
     for o in range(learned.size):
         y, conf = _local_form.predict_output(
@@ -158,7 +168,7 @@ def local_rollout(states, actions, model, want_std, out, out_std):
     """:func:`rollout` through ``model`` with its local-linear form
     (``LWPRModel.compiled(local=True)``), the branches in parallel on numba's threads: each
     branch is computed alone, so the result is the same on any number of threads."""
-    inputs, learned, kinematic, dt, periodic, norm_in, norm_out, cap, form = model
+    inputs, circular, learned, kinematic, dt, periodic, norm_in, norm_out, cap, form = model
     T, N, _ = actions.shape
     nx = states.shape[1]
     for chunk in prange((N + CHUNK - 1) // CHUNK):
@@ -174,8 +184,8 @@ def local_rollout(states, actions, model, want_std, out, out_std):
                 for j in range(nx):
                     x[j] = nxt[j]
                 local_period(
-                    x, actions[t, i], inputs, learned, kinematic, dt, periodic, norm_in,
-                    norm_out, cap, form, want_std, ws, xn, nxt, std,
+                    x, actions[t, i], inputs, circular, learned, kinematic, dt, periodic,
+                    norm_in, norm_out, cap, form, want_std, ws, xn, nxt, std,
                 )  # fmt: skip
                 for j in range(nx):
                     out[t, i, j] = nxt[j]

@@ -271,15 +271,23 @@ class ModelStructure:
         kinematic: ``(position, velocity)`` name pairs whose position is not learned but
             integrated from the velocity, ``p' = p + dt (v + v') / 2`` (exact for constant
             acceleration); only the other dimensions' rates are learned.
+        circular: input angles (periodic state dimensions) the model sees as their sine and
+            cosine: a function of a wrapped angle is then continuous across its wrap (the
+            cart-pole's swing-up starts on it, at -pi), and gravity's pull, ``sin(theta)``, is
+            linear in a receptive field however wide it is.  ``derive_structure(...,
+            circular=True)`` names the angles this holds for.  The derived settings leave it
+            off (see :mod:`rompla.phases.settings` for what it did).
     """
 
     inputs: tuple[str, ...] | None = None
     kinematic: tuple[tuple[str, str], ...] = ()
+    circular: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.inputs is not None:
             object.__setattr__(self, "inputs", tuple(self.inputs))
         object.__setattr__(self, "kinematic", tuple(tuple(p) for p in self.kinematic))
+        object.__setattr__(self, "circular", tuple(self.circular))
         if any(len(pair) != 2 for pair in self.kinematic):
             raise ValueError(f"ModelStructure.kinematic pairs are (position, velocity): {self}")
 
@@ -291,7 +299,7 @@ class ModelStructure:
             ValueError: a name that is not a state name, or nothing left to learn.
         """
         names = list(state_names)
-        used = [*(self.inputs or ()), *(n for pair in self.kinematic for n in pair)]
+        used = [*(self.inputs or ()), *(n for pair in self.kinematic for n in pair), *self.circular]
         unknown = [n for n in used if n not in names]
         if unknown:
             raise ValueError(f"ModelStructure names {unknown} are not state names {names}")
@@ -315,7 +323,8 @@ class LWPRModel:
     the state rate ``(x_{t+1} - x_t) / dt`` with angle differences wrapped; a prediction is
     ``wrap(x + dt * rate)``.  LWPR's ``norm_out`` is set from the first batch of data (the largest
     absolute rate per dimension), since rates have no a-priori scale.  ``structure`` optionally
-    drops inputs and integrates positions kinematically (:class:`ModelStructure`).
+    drops inputs, integrates positions kinematically and gives angles as their sine and cosine
+    (:class:`ModelStructure`).
 
     Confidence: LWPR's per-output bound times ``dt``, in state units, capped at the sampling
     box's width (where no receptive field is active LWPR returns a huge value; a capped
@@ -360,6 +369,15 @@ class LWPRModel:
         self.structure = structure or ModelStructure()
         self.lwpr_options = dict(lwpr_options or {})
         self._inputs_idx, self._learned, self._kin = self.structure.indices(self.state_names)
+        names = [self.state_names[i] for i in self._inputs_idx]
+        self._circular = np.array([n in self.structure.circular for n in names], bool)
+        stray = [n for n in self.structure.circular if n not in names]
+        flat = [n for n in self.structure.circular if not self.periodic[self.state_names.index(n)]]
+        if stray or flat:
+            raise ValueError(
+                f"ModelStructure.circular must name periodic model inputs: {stray + flat} "
+                f"are not (inputs {names}, periodic {self.periodic.tolist()})"
+            )
         self.lwpr_: LWPR | None = None
 
     @classmethod
@@ -392,7 +410,21 @@ class LWPRModel:
         return 0 if self.lwpr_ is None else int(self.lwpr_.n_samples_seen_)
 
     def _x(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        return np.concatenate([states[:, self._inputs_idx], actions], axis=1)
+        """LWPR's input (N, n_in): each input dimension, a circular one as (sin, cos), then
+        the action."""
+        columns = []
+        for i, circular in zip(self._inputs_idx, self._circular):
+            columns += [np.sin(states[:, i]), np.cos(states[:, i])] if circular else [states[:, i]]
+        return np.column_stack([*columns, actions])
+
+    def _input_scale(self) -> np.ndarray:
+        """LWPR's ``norm_in``: the sampling box's half-widths, and 1, their half-range, for a
+        sine or cosine.  (The angle's half-width for them, so that a receptive field spans
+        the angles it spans without the features, was tried: see :mod:`rompla.phases.settings`.)"""
+        scale = []
+        for i, circular in zip(self._inputs_idx, self._circular):
+            scale += [1.0, 1.0] if circular else [self.state_scale[i]]
+        return np.concatenate([scale, self.action_scale])
 
     def update(self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray) -> LWPRModel:
         """Learn from transitions, in order: states (T, nx), actions (T, nu), next (T, nx)."""
@@ -405,7 +437,7 @@ class LWPRModel:
             return self
         rates = (wrap_angles(next_states - states, self.periodic) / self.dt)[:, self._learned]
         if self.lwpr_ is None:
-            norm_in = np.concatenate([self.state_scale[self._inputs_idx], self.action_scale])
+            norm_in = self._input_scale()
             self.lwpr_ = LWPR(
                 norm_in.size,
                 self._learned.size,
@@ -497,7 +529,7 @@ class LWPRModel:
             subs, n_rfs, flags, _, _ = self.lwpr_._prediction_view()
             prediction = (subs, n_rfs, flags, PREDICT_CUTOFF)
         return (
-            self._inputs_idx, self._learned, self._kin, self.dt, self.periodic,
+            self._inputs_idx, self._circular, self._learned, self._kin, self.dt, self.periodic,
             self.lwpr_._norm_in, self.lwpr_._norm_out, 2 * self.state_scale, prediction,
         )  # fmt: skip
 
@@ -525,6 +557,7 @@ class LWPRModel:
             "state_names": list(self.state_names),
             "inputs": None if self.structure.inputs is None else list(self.structure.inputs),
             "kinematic": [list(p) for p in self.structure.kinematic],
+            "circular": list(self.structure.circular),
             "lwpr_options": {k: _plain(v) for k, v in self.lwpr_options.items()},
         }
         write_json(path.with_suffix(".json"), meta)
@@ -548,6 +581,7 @@ class LWPRModel:
             structure = ModelStructure(
                 inputs=None if meta["inputs"] is None else tuple(meta["inputs"]),
                 kinematic=tuple(tuple(p) for p in meta["kinematic"]),
+                circular=tuple(meta.get("circular", ())),  # saved before it existed: none
             )
             model = cls(
                 state_scale=np.array(meta["state_scale"]),

@@ -1,6 +1,7 @@
 """Model structure read from an MJCF plant: the facts about its dynamics the model need not learn.
 
-Three facts are derived, each from what the MJCF says (:func:`derive_structure`):
+Three facts are derived, each from what the MJCF says (:func:`derive_structure`), and a
+fourth on request:
 
 1. **Positions are integrals of velocities.**  For every hinge and slide joint whose position
    and velocity are both state variables, ``q' = q + dt (v + v') / 2``: MuJoCo integrates the
@@ -17,6 +18,12 @@ Three facts are derived, each from what the MJCF says (:func:`derive_structure`)
    its actuators can exert (an approximation, stated as such: the friction is negligible),
    and no actuator's force depends on the velocity (``biasprm[2] = 0``).  No other joint's
    equations involve a slide's velocity: Coriolis and centrifugal terms come from rotation.
+4. **An unlimited hinge's angle acts through its sine and cosine** when nothing in the model
+   depends on the angle itself: no joint stiffness, no position-dependent actuator, no tendon
+   or equality constraint.  The angle then enters the dynamics only through its body's
+   rotation, so the model may see it as ``(sin, cos)`` (``ModelStructure.circular``):
+   continuous where the angle wraps, and with gravity's torque linear in the features.  Only
+   with ``circular=True``: the derived settings leave it off (:mod:`rompla.phases.settings`).
 
 Hinge angles are always inputs (gravity acts through them).  Plants that are not MJCF models
 get the plain model.
@@ -37,12 +44,13 @@ __all__ = ["NEGLIGIBLE_FORCE", "derive_structure"]
 NEGLIGIBLE_FORCE = 1e-3
 
 
-def derive_structure(plant: object, task: Task) -> ModelStructure | None:
+def derive_structure(plant: object, task: Task, *, circular: bool = False) -> ModelStructure | None:
     """The structure an MJCF plant's model implies for ``task`` (None: the plain model).
 
     Args:
         plant: a :class:`~rompla.plants.mujoco_plant.MujocoPlant` (others: None).
         task: its sampling box bounds the joint velocities (fact 3).
+        circular: also give the hinges of fact 4 to the model as their sine and cosine.
     """
     if not isinstance(plant, MujocoPlant):
         return None
@@ -63,9 +71,16 @@ def derive_structure(plant: object, task: Task) -> ModelStructure | None:
         if "vel" in names and _velocity_free(m, joint, task, names["vel"]):
             dropped.add(names["vel"])
     inputs = tuple(n for n in plant.state_names if n not in dropped)
-    if not kinematic and len(inputs) == len(plant.state_names):
+    circular = tuple(
+        names["pos"]
+        for joint, names in by_joint.items()
+        if circular and "pos" in names and names["pos"] in inputs and _rotation_only(m, joint)
+    )
+    if not kinematic and not circular and len(inputs) == len(plant.state_names):
         return None
-    return ModelStructure(inputs=None if not dropped else inputs, kinematic=kinematic)
+    return ModelStructure(
+        inputs=None if not dropped else inputs, kinematic=kinematic, circular=circular
+    )
 
 
 def _actuators_on(m: mujoco.MjModel, joint: int) -> np.ndarray:
@@ -113,6 +128,16 @@ def _position_free(m: mujoco.MjModel, joint: int) -> bool:
         if np.any(collide[~np.isin(other, moving)] != 0):
             return False
     return True
+
+
+def _rotation_only(m: mujoco.MjModel, joint: int) -> bool:
+    """The joint is an unlimited hinge (a periodic state) whose angle acts through its body's
+    rotation alone (fact 4)."""
+    if int(m.jnt_type[joint]) != mujoco.mjtJoint.mjJNT_HINGE or m.jnt_limited[joint]:
+        return False
+    if m.jnt_stiffness[joint] != 0 or m.ntendon or m.neq:
+        return False
+    return not np.any(m.actuator_biasprm[_actuators_on(m, joint), 1] != 0)
 
 
 def _velocity_free(m: mujoco.MjModel, joint: int, task: Task, velocity: str) -> bool:

@@ -42,6 +42,26 @@ Its rules:
   of 40 s, successes and falls alternating.  A re-plan there that leads one block, not a
   whole horizon (:mod:`rompla.control.replanning`), gave 862 and 100 / 100 / 100 / 100 %, and
   phase 2 on seeds 10-13 took 40.0 / 40.0 / 40.0 / 50.5 s (36.8 / 47.7 / 45.1 / 39.8 before).
+- **Angles enter the model as angles**, not as their sine and cosine
+  (``ModelStructure.circular``, ``derive_structure(..., circular=True)``), although on the
+  paper's cart-pole the features are a large gain.  Refitting a whole run's transitions
+  offline, they cut the error in the pole's acceleration from 0.79 to 0.31 rad/s^2 (tuning
+  seed 10).  The bias near upright was where the receptive fields sit, not how their PLS
+  converges: least squares with the nearest field's own weights gave a slope of 13.4 against
+  the true 15.9 (LWPR 12.3).  The field was centred at 1.8 rad/s, from phase 1's swing-ups.
+  Over tuning seeds 10-15, phase 1 took 12.7 / 10.5 / 22.5 / 12.6 / 18.9 / 23.2 s (24.0 / 16.1 /
+  31.2 / 12.4 / 23.4 / 12.2 without), and the first phase-2 episode balanced.  Phase 2 could
+  then stop after one real success confirmed by twenty imagined episodes (the rule that had
+  passed 28 % controllers with the plain angle): 10 s of phase 2 on all six, all 100 % at 1 N,
+  in all 20.5-33.2 s.  The mountain car (no angle) with that rule spent 72-90 s in phase 2
+  against 215-257 s, all 100 %.  But on dm_control's cart-pole (tuning seeds 10 / 11 / 12)
+  the suite returned 726 / 789 / 726 with that rule (727 / 790 on seeds 10 and 11 with three
+  real successes), against 853 / 827 / 857 with the plain angle.  Its phase-1 swing-ups came
+  out slower: plans
+  of 2.1-5.4 s against 1.6-1.8 s, the first reward above 0.8 at step ~218 against ~160.
+  Scaling the features by the angle's half-width instead of 1 returned 854 / 751 there and
+  lost phase 1's gain on the cart-pole (19.0 and 20.6 s on seeds 10 and 11).  A gain on one
+  task and a loss on another is a finding, not a default.
 - **Phase 2's model converges after each episode**: ten passes over all its transitions,
   phase 1's too (see the comment below), since a balancing controller's data vary little
   along the pole's angle.
