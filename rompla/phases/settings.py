@@ -57,11 +57,13 @@ Its rules:
   against 215-257 s, all 100 %.  But on dm_control's cart-pole (tuning seeds 10 / 11 / 12)
   the suite returned 726 / 789 / 726 with that rule (727 / 790 on seeds 10 and 11 with three
   real successes), against 853 / 827 / 857 with the plain angle.  Its phase-1 swing-ups came
-  out slower: plans
-  of 2.1-5.4 s against 1.6-1.8 s, the first reward above 0.8 at step ~218 against ~160.
+  out slower: plans of 2.1-5.4 s against 1.6-1.8 s, the first reward above 0.8 at step ~218
+  against ~160.
   Scaling the features by the angle's half-width instead of 1 returned 854 / 751 there and
   lost phase 1's gain on the cart-pole (19.0 and 20.6 s on seeds 10 and 11).  A gain on one
-  task and a loss on another is a finding, not a default.
+  task and a loss on another is a finding, not a default; and without the features the
+  one-success rule is not safe (above), so it stays off too.  ``examples/circular.toml``
+  has both for the paper's cart-pole.
 - **Phase 2's model converges after each episode**: ten passes over all its transitions,
   phase 1's too (see the comment below), since a balancing controller's data vary little
   along the pole's angle.
