@@ -63,7 +63,13 @@ Its rules:
   lost phase 1's gain on the cart-pole (19.0 and 20.6 s on seeds 10 and 11).  A gain on one
   task and a loss on another is a finding, not a default; and without the features the
   one-success rule is not safe (above), so it stays off too.  ``examples/circular.toml``
-  has both for the paper's cart-pole.
+  has both for the paper's cart-pole.  The slow swing-ups were phase 1's "confident" plan
+  selection (it favours plans through where the model has data, and the features' narrower
+  fields in angle leave less of it): with the features, ``plan_selection="shortest"`` and
+  the one-success rule, dm_control's tuning seeds 10 and 12 returned 858 and 862 after 2.2k
+  environment steps (10 s of phase 2), and the paper's cart-pole's tuning seeds 10-13 took
+  12.7 / 12.2 / 11.1 / 23.5 s of phase 1 and 10 s of phase 2, all 100 % at 1 N.  Measured at
+  the end of a session, on tuning seeds only: a candidate for the defaults, not yet one.
 - **Phase 2's model converges after each episode**: ten passes over all its transitions,
   phase 1's too (see the comment below), since a balancing controller's data vary little
   along the pole's angle.
