@@ -147,12 +147,11 @@ def run(
     """
     if seeds < 1 or episodes < 1 or curve_episodes < 1:
         raise ValueError("seeds, episodes and curve_episodes must be >= 1")
+    header = {"bench": "pipeline", "episodes": episodes, "curve_episodes": curve_episodes}
     settings = None if settings_path is None else str(settings_path)
     if settings is not None:
         load_settings(settings)  # a bad file fails here, not in every job
-    header = {"bench": "pipeline", "episodes": episodes, "curve_episodes": curve_episodes}
-    if settings is not None:  # rows learned with other settings are another run's
-        header["settings"] = settings
+        header["settings"] = settings  # rows learned with other settings are another run's
     rows_file = RowsFile(rows_path, header, key=lambda row: (row["task"], row["seed"]))
     keys = [(t, s) for t in tasks for s in seeds_of(t, seeds)]
 

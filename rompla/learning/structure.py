@@ -71,15 +71,17 @@ def derive_structure(plant: object, task: Task, *, circular: bool = False) -> Mo
         if "vel" in names and _velocity_free(m, joint, task, names["vel"]):
             dropped.add(names["vel"])
     inputs = tuple(n for n in plant.state_names if n not in dropped)
-    circular = tuple(
-        names["pos"]
-        for joint, names in by_joint.items()
-        if circular and "pos" in names and names["pos"] in inputs and _rotation_only(m, joint)
-    )
-    if not kinematic and not circular and len(inputs) == len(plant.state_names):
+    angles: tuple[str, ...] = ()
+    if circular:
+        angles = tuple(
+            names["pos"]
+            for joint, names in by_joint.items()
+            if "pos" in names and names["pos"] in inputs and _rotation_only(m, joint)
+        )
+    if not kinematic and not angles and len(inputs) == len(plant.state_names):
         return None
     return ModelStructure(
-        inputs=None if not dropped else inputs, kinematic=kinematic, circular=circular
+        inputs=None if not dropped else inputs, kinematic=kinematic, circular=angles
     )
 
 
@@ -110,12 +112,16 @@ def _moves_in_the_world_frame(m: mujoco.MjModel, joint: int) -> bool:
     return True
 
 
-def _position_free(m: mujoco.MjModel, joint: int) -> bool:
-    if not _moves_in_the_world_frame(m, joint):
-        return False
+def _nothing_on_position(m: mujoco.MjModel, joint: int) -> bool:
+    """No spring, tendon, equality or position-dependent actuator acts on the joint's
+    position itself (facts 2 and 4)."""
     if m.jnt_stiffness[joint] != 0 or m.ntendon or m.neq:
         return False
-    if np.any(m.actuator_biasprm[_actuators_on(m, joint), 1] != 0):
+    return not np.any(m.actuator_biasprm[_actuators_on(m, joint), 1] != 0)
+
+
+def _position_free(m: mujoco.MjModel, joint: int) -> bool:
+    if not (_moves_in_the_world_frame(m, joint) and _nothing_on_position(m, joint)):
         return False
     if m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT:
         return True
@@ -135,9 +141,7 @@ def _rotation_only(m: mujoco.MjModel, joint: int) -> bool:
     rotation alone (fact 4)."""
     if int(m.jnt_type[joint]) != mujoco.mjtJoint.mjJNT_HINGE or m.jnt_limited[joint]:
         return False
-    if m.jnt_stiffness[joint] != 0 or m.ntendon or m.neq:
-        return False
-    return not np.any(m.actuator_biasprm[_actuators_on(m, joint), 1] != 0)
+    return _nothing_on_position(m, joint)
 
 
 def _velocity_free(m: mujoco.MjModel, joint: int, task: Task, velocity: str) -> bool:
