@@ -678,14 +678,15 @@ def test_the_stop_rule_waits_for_the_imagined_episodes():
 
 # -- starts drawn from a box -----------------------------------------------------------------
 def _box_learner(seed, *, model=None, **config):
-    """Phase 2 on the mountain car (default its true model) from starts drawn in a box."""
+    """Phase 2 on the mountain car (default its true model) from starts drawn in a box, stopped
+    by real episodes alone unless ``config`` asks for imagined ones."""
     plant, task = rompla.make("mountain-car")
     boxed = task.with_start_box([-0.9, -0.02], [-0.2, 0.02])
     settings = derive_settings(plant, boxed)
     controller = Controller.for_plant(
         model, plant, boxed, config=settings.phase2.mpc, rng=seed, replan=settings.phase2.replan
     )
-    config = replace(settings.phase2, replay_passes=0, **config)
+    config = replace(settings.phase2, **{"replay_passes": 0, "imagined_episodes": 0, **config})
     firsts = []
 
     def callback(learner, summary, record):

@@ -1,7 +1,6 @@
 """Settings derived from the plant and the task: no name matters, the MJCF's facts do."""
 
 from dataclasses import replace
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -85,13 +84,14 @@ def test_structure_of_the_cartpole_by_name_whatever_the_order():
     assert s.kinematic == (("theta", "theta_dot"), ("x", "x_dot"))
     # the cart's position never matters; its speed only through 0.5 mN of friction: dropped
     assert s.inputs == ("theta", "theta_dot")
-    assert s.circular == ()  # off unless asked for
-    assert derive_structure(plant, task, circular=True).circular == ("theta",)
+    assert s.circular == ("theta",)  # a free hinge: its sine and cosine
+    assert derive_structure(plant, task, circular=False).circular == ()
+    assert derive_settings(plant, task).structure == s
     dmc, dmc_task = rompla.make("dmc:cartpole-swingup")
     d = derive_structure(dmc, dmc_task)
     assert d.inputs == ("hinge_1", "hinge_1_dot")
     assert set(d.kinematic) == {("slider", "slider_dot"), ("hinge_1", "hinge_1_dot")}
-    assert derive_structure(dmc, dmc_task, circular=True).circular == ("hinge_1",)
+    assert d.circular == ("hinge_1",)
 
 
 CART = """
@@ -189,13 +189,11 @@ def test_settings_files_round_trip_and_name_bad_fields(tmp_path):
     assert loaded.phase2.mpc.horizon_ga.max_generations == 2
     assert loaded.structure.kinematic == (("x", "x_dot"),)
     # one field of the derived structure replaced, the others kept
-    circular = tmp_path / "c.toml"
-    circular.write_text('[structure]\ncircular = ["theta"]\n')
-    on = load_settings(circular, base=settings)
-    assert on.structure == replace(settings.structure, circular=("theta",))
-    example = load_settings(Path(__file__).parents[1] / "examples" / "circular.toml", base=settings)
-    assert example.structure == on.structure
-    assert (example.phase2.stable_episodes, example.phase2.imagined_episodes) == (1, 20)
+    plain_angle = tmp_path / "c.toml"
+    plain_angle.write_text("[structure]\ncircular = []\n")
+    off = load_settings(plain_angle, base=settings)
+    assert settings.structure.circular == ("theta",)
+    assert off.structure == replace(settings.structure, circular=())
     for text, match in [
         (
             "[kipla]\nmax_iteration = 7\n",

@@ -274,9 +274,9 @@ class ModelStructure:
         circular: input angles (periodic state dimensions) the model sees as their sine and
             cosine: a function of a wrapped angle is then continuous across its wrap (the
             cart-pole's swing-up starts on it, at -pi), and gravity's pull, ``sin(theta)``, is
-            linear in a receptive field however wide it is.  ``derive_structure(...,
-            circular=True)`` names the angles this holds for.  The derived settings leave it
-            off (see :mod:`rompla.phases.settings` for what it did).
+            linear in a receptive field however wide it is.  ``derive_structure`` names the
+            angles this holds for, and the derived settings use it (see
+            :mod:`rompla.phases.settings` for what it did).
     """
 
     inputs: tuple[str, ...] | None = None

@@ -1,7 +1,6 @@
 """Model structure read from an MJCF plant: the facts about its dynamics the model need not learn.
 
-Three facts are derived, each from what the MJCF says (:func:`derive_structure`), and a
-fourth on request:
+Four facts are derived, each from what the MJCF says (:func:`derive_structure`):
 
 1. **Positions are integrals of velocities.**  For every hinge and slide joint whose position
    and velocity are both state variables, ``q' = q + dt (v + v') / 2``: MuJoCo integrates the
@@ -22,8 +21,9 @@ fourth on request:
    depends on the angle itself: no joint stiffness, no position-dependent actuator, no tendon
    or equality constraint.  The angle then enters the dynamics only through its body's
    rotation, so the model may see it as ``(sin, cos)`` (``ModelStructure.circular``):
-   continuous where the angle wraps, and with gravity's torque linear in the features.  Only
-   with ``circular=True``: the derived settings leave it off (:mod:`rompla.phases.settings`).
+   continuous where the angle wraps, and with gravity's torque linear in the features
+   (``circular=False`` leaves the angles plain; :mod:`rompla.phases.settings` has what the
+   features did).
 
 Hinge angles are always inputs (gravity acts through them).  Plants that are not MJCF models
 get the plain model.
@@ -44,13 +44,14 @@ __all__ = ["NEGLIGIBLE_FORCE", "derive_structure"]
 NEGLIGIBLE_FORCE = 1e-3
 
 
-def derive_structure(plant: object, task: Task, *, circular: bool = False) -> ModelStructure | None:
+def derive_structure(plant: object, task: Task, *, circular: bool = True) -> ModelStructure | None:
     """The structure an MJCF plant's model implies for ``task`` (None: the plain model).
 
     Args:
         plant: a :class:`~rompla.plants.mujoco_plant.MujocoPlant` (others: None).
         task: its sampling box bounds the joint velocities (fact 3).
-        circular: also give the hinges of fact 4 to the model as their sine and cosine.
+        circular: give the hinges of fact 4 to the model as their sine and cosine (False:
+            as angles).
     """
     if not isinstance(plant, MujocoPlant):
         return None

@@ -20,56 +20,41 @@ Its rules:
   cart-pole phase 2 fell on some seeds (30.0 to 19.6 s on seed 5), but seed 4 never
   learned to balance (25 episodes, 21 % at 1 N, against 99 % with whole episodes) and seeds
   3 and 7 stopped at 81 % and 68 %: the model needs the balancing that whole episodes show.
-- **Phase 2 stops after three stable successes in a row** (not five): with episodes that end
-  once decided, the stop rule's proof was most of phase 2's interaction.  Fewer real successes
-  confirmed by noisy episodes in the learned model were tried and dropped (see the comment
-  below): the model judges its own controller kindly.  The stop rule tests a controller that
-  changes as it tests it (the model learns each success), and it passed one that then held 28 %
-  at 1 N (tuning seed 10).  Holding the successes back until their window of three passes or
-  fails, so that all three run the model that stops (``Phase2Config.verify_frozen``), held 98 %
-  there with the same episodes, and 100 % on seed 12; over the reported seeds 0-8 it lifted seed
-  1 from 58 % to 98 %, but it stopped seeds 7 and 8 at 67 % and 31 % (99 % and 100 % learning
-  each success): three successes of a model that learned nothing from them are weak evidence,
-  and the successes teach.  So it is off.  A start box's stop rule asks that none of them diverged
-  from where the controller meant to go.  Asking it of every task was tried and dropped: on
-  dm_control's cart-pole, where re-plans ahead are common, phase 2 then ran all its 25 episodes
-  (seed 0).  Re-planning ahead when a regulation leaves its predicted closed loop was tried and
-  dropped too: it lowered a weakly learned controller's success from random starts from 83 % to
-  75 % (71 % when only late).  So was regulating instead of re-planning once the reference had
-  ended (a swing-up that overshot the top): dm_control's seed-3 controller scored 853 instead of
-  840 over 20 suite episodes, and from random starts tuning seeds 10-13 held 100 / 100 / 98 /
-  100 % instead of 98 / 96 / 98 / 100 %, but phase 2 on tuning seed 13 took 139 s instead
-  of 40 s, successes and falls alternating.  A re-plan there that leads one block, not a
-  whole horizon (:mod:`rompla.control.replanning`), gave 862 and 100 / 100 / 100 / 100 %, and
-  phase 2 on seeds 10-13 took 40.0 / 40.0 / 40.0 / 50.5 s (36.8 / 47.7 / 45.1 / 39.8 before).
-- **Angles enter the model as angles**, not as their sine and cosine
-  (``ModelStructure.circular``, ``derive_structure(..., circular=True)``), although on the
-  paper's cart-pole the features are a large gain.  Refitting a whole run's transitions
-  offline, they cut the error in the pole's acceleration from 0.79 to 0.31 rad/s^2 (tuning
-  seed 10).  The bias near upright was where the receptive fields sit, not how their PLS
-  converges: least squares with the nearest field's own weights gave a slope of 13.4 against
-  the true 15.9 (LWPR 12.3).  The field was centred at 1.8 rad/s, from phase 1's swing-ups.
-  Over tuning seeds 10-15, phase 1 took 12.7 / 10.5 / 22.5 / 12.6 / 18.9 / 23.2 s (24.0 / 16.1 /
-  31.2 / 12.4 / 23.4 / 12.2 without), and the first phase-2 episode balanced.  Phase 2 could
-  then stop after one real success confirmed by twenty imagined episodes (the rule that had
-  passed 28 % controllers with the plain angle): 10 s of phase 2 on all six, all 100 % at 1 N,
-  in all 20.5-33.2 s.  The mountain car (no angle) with that rule spent 72-90 s in phase 2
-  against 215-257 s, all 100 %.  But on dm_control's cart-pole (tuning seeds 10 / 11 / 12)
-  the suite returned 726 / 789 / 726 with that rule (727 / 790 on seeds 10 and 11 with three
-  real successes), against 853 / 827 / 857 with the plain angle.  Its phase-1 swing-ups came
-  out slower: plans of 2.1-5.4 s against 1.6-1.8 s, the first reward above 0.8 at step ~218
-  against ~160.
-  Scaling the features by the angle's half-width instead of 1 returned 854 / 751 there and
-  lost phase 1's gain on the cart-pole (19.0 and 20.6 s on seeds 10 and 11).  A gain on one
-  task and a loss on another is a finding, not a default; and without the features the
-  one-success rule is not safe (above), so it stays off too.  ``examples/circular.toml``
-  has both for the paper's cart-pole.  The slow swing-ups were phase 1's "confident" plan
-  selection (it favours plans through where the model has data, and the features' narrower
-  fields in angle leave less of it): with the features, ``plan_selection="shortest"`` and
-  the one-success rule, dm_control's tuning seeds 10 and 12 returned 858 and 862 after 2.2k
-  environment steps (10 s of phase 2), and the paper's cart-pole's tuning seeds 10-13 took
-  12.7 / 12.2 / 11.1 / 23.5 s of phase 1 and 10 s of phase 2, all 100 % at 1 N.  Measured at
-  the end of a session, on tuning seeds only: a candidate for the defaults, not yet one.
+- **Angles enter the model as their sine and cosine** wherever the MJCF says only the joint's
+  rotation acts (fact 4 of
+  :mod:`rompla.learning.structure`).  With the plain angle the model underrated the pole's
+  instability near upright (d(theta'')/d(theta) 10.9-12.7 against the true 15.9 on tuning
+  seeds 10-13).  The bias was where the receptive fields sit, not how their PLS converges:
+  least squares with the nearest field's own weights gave 13.4 (LWPR 12.3); the field was
+  centred at 1.8 rad/s, from phase 1's swing-ups.  Refitting a whole run's transitions offline,
+  the features cut the error in the pole's acceleration from 0.79 to 0.31 rad/s^2 (tuning seed
+  10).  Scaling them by the angle's half-width instead of 1 was tried and dropped (phase 1
+  took 19.0 and 20.6 s on tuning seeds 10 and 11, against 12.7 and 10.5).
+- **Phase 1 executes the shortest of five plans** that reach the goal.  The one through where
+  the model has data ("confident") was the default with the plain angle; with the features'
+  narrower fields in angle it favoured long, pumping swing-ups: on dm_control's cart-pole
+  (tuning seeds 10-12) plans of 2.1-5.4 s against 1.6-1.8 s, and suite returns of 726 / 789 /
+  726, against 858 and 862 on seeds 10 and 12 with the shortest.
+- **Phase 2 stops after one success confirmed in the model**: the success is followed by
+  twenty episodes of the same controller in the learned model under the learning noise
+  (``imagined_episodes``), and 95 % of them must succeed.  With the features the first
+  phase-2 episode mostly balanced, and the rule took 10 s of phase 2 on the paper's cart-pole
+  (30-40 s with three stable real successes, the rule before).  With the plain angle the same
+  rule passed controllers that then held 28 % and 34 % at 1 N: the model judged its own
+  controller kindly, and three real successes were needed.  Holding successes back until
+  their window passes or fails, so that all of them run the model that stops
+  (``Phase2Config.verify_frozen``), lifted one seed from 58 % to 98 % but stopped two at 67 %
+  and 31 %: successes of a model that learned nothing from them are weak
+  evidence, and the successes teach.  So it is off.  A start box's stop rule asks that the
+  successes did not diverge from where the controller meant to go.  Asking it of every task was
+  tried and dropped: on dm_control's cart-pole, where re-plans ahead are common, phase 2 then
+  ran all its 25 episodes (seed 0).  Re-planning ahead when a regulation leaves its predicted
+  closed loop was tried and dropped too: it lowered a weakly learned controller's success from
+  random starts from 83 % to 75 %.  So was regulating instead of re-planning once the reference
+  had ended (a swing-up that overshot the top): phase 2 on tuning seed 13 took 139 s instead
+  of 40 s, successes and falls alternating.  A re-plan there leads one block, not a whole
+  horizon (:mod:`rompla.control.replanning`): from random starts tuning seeds 10-13 then held
+  100 % each (98 / 96 / 98 / 100 % with whole-horizon leads).
 - **Phase 2's model converges after each episode**: ten passes over all its transitions,
   phase 1's too (see the comment below), since a balancing controller's data vary little
   along the pole's angle.
@@ -134,6 +119,7 @@ REPLAN_ATTEMPTS = 3
 GA_GENERATIONS = 3
 FINISHES = 2
 PHASE2_REPLAY_PASSES = 10
+IMAGINED_EPISODES = 20
 
 
 @dataclass(frozen=True)
@@ -215,10 +201,11 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             max_iterations=ITERATIONS_PER_INPUT * inputs,
             match_tolerance=MATCH_TOLERANCE,
             replay_passes=2,
-            # Of five plans the one through where the model is surest is executed: it runs
-            # where the model has data, so it is the likeliest to execute as planned.
+            # Of five plans the shortest that reaches the goal is executed.  The one through
+            # where the model is surest ("confident") favoured long, pumping swing-ups once
+            # the angle entered as its sine and cosine (the module docstring).
             plans_per_iteration=5,
-            plan_selection="confident",
+            plan_selection="shortest",
             finishes=FINISHES,
             planner=planner,
         ),
@@ -227,20 +214,16 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             max_episodes=EPISODES_PER_INPUT * inputs,
             episode_seconds=task.horizon,
             until_decided=True,
-            # Three stable successes in a row.  Two passed controllers that then held 96-98 %
-            # at 1 N; five spent 50 s of balancing for nothing more.  Fewer real successes,
-            # each confirmed by twenty noisy episodes in the learned model (imagined_episodes,
-            # with the model that learned the last success), were tried and dropped.  Two
-            # took 25-38 s of phase 2 on tuning seeds 10-15 (100 % at 1 N on all six; three
-            # took 37-48 s on seeds 10-13), and 57.2 s in all on reported seed 0 against 67.2,
-            # but on dm_control's cart-pole (seed 0) they stopped after 3 episodes on a
-            # controller that re-planned in a third of the suite's episodes and scored 792
-            # (864 after 7 episodes).  One took 13-28 s, but where the first episode already
-            # succeeded it passed controllers that held 28 % and 34 %: after one episode of
-            # balancing the model's d(theta'')/d(theta) near upright was 10.9 against the true
-            # 15.9, and a model that underrates the pole's instability dreams of a controller
-            # that holds it; noise in the dreams cannot show that.
-            stable_episodes=3,
+            # One real success, confirmed by twenty noisy episodes in the learned model
+            # (imagined_episodes, with the model that learned the success): 10 s of phase 2
+            # on the paper's cart-pole where three stable successes took 30-40 s.  It is safe
+            # only with the angle's sine and cosine (the module docstring): with the plain
+            # angle, after one episode of balancing the model's d(theta'')/d(theta) near
+            # upright was 10.9 against the true 15.9, and a model that underrates the pole's
+            # instability dreams of a controller that holds it (it passed controllers that
+            # held 28 % and 34 % at 1 N); noise in the dreams cannot show that.
+            stable_episodes=1,
+            imagined_episodes=IMAGINED_EPISODES,
             # Tracking MSEs that differ by less than half the phase-1 match tolerance, squared,
             # differ by noise: without it, episodes that end at the mountain car's flag (MSEs
             # of 0.002-0.01) never counted as stable.
