@@ -21,14 +21,13 @@ Its rules:
   learned to balance (25 episodes, 21 % at 1 N, against 99 % with whole episodes) and seeds
   3 and 7 stopped at 81 % and 68 %: the model needs the balancing that whole episodes show.
 - **Angles enter the model as their sine and cosine** wherever the MJCF says only the joint's
-  rotation acts (fact 4 of
-  :mod:`rompla.learning.structure`).  With the plain angle the model underrated the pole's
-  instability near upright (d(theta'')/d(theta) 10.9-12.7 against the true 15.9 on tuning
-  seeds 10-13).  The bias was where the receptive fields sit, not how their PLS converges:
-  least squares with the nearest field's own weights gave 13.4 (LWPR 12.3); the field was
-  centred at 1.8 rad/s, from phase 1's swing-ups.  Refitting a whole run's transitions offline,
-  the features cut the error in the pole's acceleration from 0.79 to 0.31 rad/s^2 (tuning seed
-  10).  Scaling them by the angle's half-width instead of 1 was tried and dropped (phase 1
+  rotation acts (fact 4 of :mod:`rompla.learning.structure`). With the plain angle the model
+  underrated the pole's instability near upright (d(theta'')/d(theta) 10.9-12.7 against the true
+  15.9 on tuning seeds 10-13). The bias was where the receptive fields sit, not how their PLS
+  converges: least squares with the nearest field's own weights gave 13.4 (LWPR 12.3); the field
+  was centred at 1.8 rad/s, from phase 1's swing-ups.  Refitting a whole run's transitions
+  offline, the features cut the error in the pole's acceleration from 0.79 to 0.31 rad/s^2 (tuning
+  seed 10). Scaling them by the angle's half-width instead of 1 was tried and dropped (phase 1
   took 19.0 and 20.6 s on tuning seeds 10 and 11, against 12.7 and 10.5).
 - **Phase 1 executes the shortest of five plans** that reach the goal.  The one through where
   the model has data ("confident") was the default with the plain angle; with the features'
@@ -44,8 +43,8 @@ Its rules:
   controller kindly, and three real successes were needed.  Holding successes back until
   their window passes or fails, so that all of them run the model that stops
   (``Phase2Config.verify_frozen``), lifted one seed from 58 % to 98 % but stopped two at 67 %
-  and 31 %: successes of a model that learned nothing from them are weak
-  evidence, and the successes teach.  So it is off.  A start box's stop rule asks that the
+  and 31 %: successes of a model that learned nothing from them are weak evidence, and the
+  successes teach.  So it is off.  A start box's stop rule asks that the
   successes did not diverge from where the controller meant to go.  Asking it of every task was
   tried and dropped: on dm_control's cart-pole, where re-plans ahead are common, phase 2 then
   ran all its 25 episodes (seed 0).  Re-planning ahead when a regulation leaves its predicted
