@@ -182,7 +182,7 @@ def _cmd_learn(args: argparse.Namespace) -> int:
     finally:
         logger.close()
     print(
-        f"{task.name}: {'solved' if summary['success'] else 'NOT solved'}; "
+        f"{task.name}: {_verdict(summary)}; "
         f"{summary['phase1_iterations']} phase-1 iterations, "
         f"{summary.get('phase2_episodes', 0)} phase-2 episodes, "
         f"{summary['real_interaction_s']:.1f} s of real interaction, "
@@ -191,6 +191,19 @@ def _cmd_learn(args: argparse.Namespace) -> int:
     if args.record:
         print(f"recorded {args.record}")
     return 0 if summary["success"] else NOT_SOLVED
+
+
+def _verdict(summary: dict) -> str:
+    """How a run's end is worded: solved, not verified (phase 2 succeeded, but its stop rule
+    never passed: the budget ran out first) or not solved."""
+    verdict = summary.get("verdict", "solved" if summary["success"] else "not solved")
+    if verdict == "not verified":
+        real = summary["evidence"]["real"]
+        return (
+            f"NOT verified ({real['successes']} of {real['episodes']} phase-2 episodes "
+            "succeeded, but the stop rule never passed)"
+        )
+    return "solved" if verdict == "solved" else "NOT solved"
 
 
 def _score_suite(result, plant, args: argparse.Namespace) -> None:

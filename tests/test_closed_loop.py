@@ -17,6 +17,7 @@ from rompla.learning.data import TransitionBuffer
 from rompla.learning.model import LWPRModel, TrueModel
 from rompla.phases.closed_loop import ClosedLoopLearner, EpisodeSummary, Phase2Config
 from rompla.phases.episodes import evaluate
+from rompla.phases.evidence import success_interval
 from rompla.phases.pipeline import learn, load_model
 from rompla.phases.settings import derive_settings
 from rompla.plants.base import ProcessNoise
@@ -435,6 +436,8 @@ def test_evaluate_counts_successes():
     assert set(outcome) == {0, 1, 2}, "the draw should exercise every outcome"
     assert result["episodes"] == 12
     assert result["success_rate"] == pytest.approx(np.mean(outcome == 1), abs=1e-12)
+    # reported with its Wilson interval
+    assert result["success_interval"] == list(success_interval(int(np.sum(outcome == 1)), 12))
     assert result["reached_goal_rate"] == pytest.approx(np.mean(outcome != 0), abs=1e-12)
     assert np.isnan(result["mean_tracking_mse"])  # a controller without a reference
 
@@ -622,13 +625,13 @@ def test_imagined_episodes_are_the_controllers_episodes_in_the_model(mountain_ca
     seen = controller.model.n_samples_seen
     # a model that learned the car reaches the flag in its dreams as the car does for real
     real = rompla.run_episode(controller, plant, task, seconds=200.0, until_decided=True)
-    assert real.success and learner.imagine(2) == 1.0
+    assert real.success and learner.imagine(2) == (2, 2)
     assert controller.model.n_samples_seen == seen and not learner.history  # nothing learned
     # a car without a motor never leaves the valley, whatever the controller does
     stalled = rompla.MountainCarPlant(rompla.MountainCarParams(power=0.0))
     controller.model = TrueModel.of_plant(stalled)
     learner.config = replace(config, episode_seconds=20.0)
-    assert learner.imagine(1) == 0.0
+    assert learner.imagine(1) == (0, 1)
 
 
 @pytest.mark.parametrize("verify_frozen", [False, True])
@@ -649,7 +652,12 @@ def test_the_imagined_episodes_judge_the_model_that_would_stop(mountain_car_lear
     before = controller.model.n_samples_seen
     dreamt_with = []
     imagine = learner.imagine
-    learner.imagine = lambda n: dreamt_with.append(controller.model.n_samples_seen) or imagine(n)
+
+    def counted(n, **kw):
+        dreamt_with.append(controller.model.n_samples_seen)
+        return imagine(n, **kw)
+
+    learner.imagine = counted
     summary = learner.episode()
     assert summary.success and summary.imagined_success == 1.0 and learner.solved
     after = controller.model.n_samples_seen
@@ -665,8 +673,11 @@ def test_the_stop_rule_waits_for_the_imagined_episodes():
 
     def episode(i, imagined):
         return EpisodeSummary(
-            i, True, True, True, True, 0.1, 1, 1.0, 0.0, 0.0, 1, imagined_success=imagined
-        )
+            i, True, True, True, True, 0.1, 1, 1.0, 0.0, 0.0, 1,
+            imagined_success=imagined,
+            imagined_run=0 if imagined is None else 4,
+            imagined_wins=0 if imagined is None else round(4 * imagined),
+        )  # fmt: skip
 
     learner.history = [episode(1, None), episode(2, None)]
     assert not learner.solved  # stable in reality, not yet judged in the model

@@ -150,8 +150,8 @@ def why(result: LearnResult, eval_success: float | None) -> str:
             )
         )
     if not summary["phase2_success"]:
-        episodes = result.closed_loop.history
-        config = result.closed_loop.config
+        learner = result.closed_loop
+        episodes, config = learner.history, learner.config
         won = f"phase 2: {sum(e.success for e in episodes)} of {len(episodes)} episodes succeeded"
         imagined = [e.imagined_success for e in episodes if e.imagined_success is not None]
         if imagined:
@@ -159,7 +159,7 @@ def why(result: LearnResult, eval_success: float | None) -> str:
                 f"{won}; in the model at most {100 * max(imagined):.0f} % of the noisy episodes "
                 f"did (a stop needs {100 * config.imagined_success:.0f} %)"
             )
-        return f"{won}, never {config.stable_episodes} stable in a row"
+        return f"{won}, never {learner.required_in_a_row()} stable in a row"
     if eval_success is not None and eval_success < ROBUST:
         return f"evaluation: {100 * eval_success:.0f} % < {100 * ROBUST:.0f} %"
     return ""

@@ -3,8 +3,10 @@
 The phase-1 state trajectory is smoothed (:func:`~rompla.control.smoothing.smooth`) into a
 reference that GAL-MPC tracks with the learned forward model; every episode's transitions update the
 model online, so the model learns where the controller goes — near the reference and, after it,
-while balancing at the goal.  Episodes repeat until the controller succeeds (reaches the goal and
-holds it) and its tracking error is low and stable over several episodes.
+while balancing at the goal.  Episodes repeat until the stop rule passes: a run of real successes
+(reaching the goal and holding it, with a stable tracking error; a longer run once an episode has
+failed), confirmed by noisy episodes imagined in the learned model that also face its measured
+errors (:mod:`rompla.phases.evidence`).  :meth:`ClosedLoopLearner.evidence` says what it saw.
 
 A task with a start box (:attr:`Task.start_low`, :attr:`Task.start_high`) is practised from starts
 drawn in it: the controller re-plans on its model where its references do not reach
@@ -21,6 +23,7 @@ environment's own draw) is practised from those draws.
 from __future__ import annotations
 
 import copy
+import math
 import os
 import time
 from collections.abc import Callable, Iterator
@@ -42,8 +45,9 @@ from rompla.learning.data import TransitionBuffer, learn_transitions, run_transi
 from rompla.learning.model import ForwardModel, LWPRModel, model_size
 from rompla.persistence import load_checkpoint, save_checkpoint
 from rompla.phases.episodes import EpisodeRecord, draw_start, run_episode
+from rompla.phases.evidence import model_errors, success_interval
 from rompla.plants.base import Plant, ProcessNoise
-from rompla.plants.model_plant import ModelPlant
+from rompla.plants.model_plant import ModelErrors, ModelPlant
 from rompla.tasks.task import Task
 from rompla.utils import as_rng
 
@@ -77,6 +81,9 @@ class Phase2Config:
             tracking MSE is stable: each within ``mse_rtol * mean + mse_atol`` of their mean.
             With a start box, successes none of which diverged
             (:attr:`Controller.episode_diverged`) instead.
+        stable_after_failure: the successes in a row the stop rule asks for once any phase-2
+            episode has failed (None: ``stable_episodes``; never fewer than it).  A controller
+            whose model has just been wrong has more to show.
         verify_frozen: the stop rule's successes must all run one model: a success's
             transitions are held back, not learned, while the successes in a row since the
             model last learned are fewer than ``stable_episodes``; a failure, or a full window
@@ -97,9 +104,14 @@ class Phase2Config:
             learning ends only if at least ``imagined_success`` of them succeed: many noisy
             episodes at no cost in real interaction.  The model judges its own controller, and
             is optimistic where it is biased (it may underrate an instability it has seen
-            little of), so the derived settings leave it off: see
-            :mod:`rompla.phases.settings`.
+            little of): ``imagined_errors`` confronts it with its measured errors.  The
+            imagined episodes end early once so many have failed that the rule cannot pass.
         imagined_success: see ``imagined_episodes``.
+        imagined_errors: the imagined episodes add the model's local bias, estimated from its
+            one-step errors on every real transition it has (phase 1's, which are noise-free,
+            and phase 2's, held-back ones included), each episode drawn from that estimate's
+            uncertainty (:class:`~rompla.plants.model_plant.ModelErrors`): the model is judged
+            with what it still gets wrong, not only under the learning noise.
         learning_noise: force-disturbance std during learning episodes (the plant's units);
             0 learns in the nominal system.
         replay_passes: extra passes of the model over all its transitions (phase 2's, and
@@ -120,11 +132,13 @@ class Phase2Config:
     until_decided: bool = False
     success_hold: float | None = None
     stable_episodes: int = 3
+    stable_after_failure: int | None = None
     verify_frozen: bool = False
     mse_rtol: float = 0.5
     mse_atol: float = 0.0
     imagined_episodes: int = 0
     imagined_success: float = 0.95
+    imagined_errors: bool = False
     learning_noise: float = 0.0
     replay_passes: int = 0
     smoothing_order: int | None = None
@@ -135,6 +149,10 @@ class Phase2Config:
     def __post_init__(self) -> None:
         if self.max_episodes < 1 or self.stable_episodes < 1:
             raise ValueError("max_episodes and stable_episodes must be >= 1")
+        if self.stable_after_failure is not None and self.stable_after_failure < 1:
+            raise ValueError(
+                f"stable_after_failure must be >= 1 or None, got {self.stable_after_failure}"
+            )
         if not self.episode_seconds > 0 or not self.mse_rtol > 0 or self.learning_noise < 0:
             raise ValueError("need episode_seconds > 0, mse_rtol > 0 and learning_noise >= 0")
         if self.mse_atol < 0:
@@ -167,11 +185,18 @@ class EpisodeSummary:
     wall_s: float
     act_ms: float  # mean controller latency per step
     model_rfs: int
-    # the stop rule after this episode: successes in a row so far, the success rate of the
-    # episodes imagined in the model (None: none were run), and whether it stopped
+    # the stop rule after this episode: successes in a row so far and how many it asked for,
+    # the episodes imagined in the model (None: none were run; they end early once the rule
+    # cannot pass), and whether it stopped
     successes_in_a_row: int = 0
     imagined_success: float | None = None
     stop: bool = False
+    required_in_a_row: int = 1
+    imagined_run: int = 0
+    imagined_wins: int = 0
+    # RMS per state dimension of the dreaming model's one-step errors on all its real
+    # transitions (Phase2Config.imagined_errors), state units
+    model_error_rms: list[float] | None = None
     # how the episode began (a StartChoice's kind, None without re-planning) and the wall
     # clock the controller spent on it before the first step
     start_kind: str | None = None
@@ -253,13 +278,32 @@ class ClosedLoopLearner:
             return False
         if self.config.imagined_episodes == 0:
             return True
-        imagined = self.history[-1].imagined_success
-        return imagined is not None and imagined >= self.config.imagined_success
+        last = self.history[-1]
+        return last.imagined_run > 0 and last.imagined_wins >= self._imagined_needed()
+
+    @property
+    def verdict(self) -> str:
+        """``"solved"`` (the stop rule passed), ``"not verified"`` (successes, but the rule
+        never passed) or ``"not solved"``."""
+        if self.solved:
+            return "solved"
+        return "not verified" if any(e.success for e in self.history) else "not solved"
+
+    def required_in_a_row(self) -> int:
+        """The real successes in a row the stop rule asks for now."""
+        k, after = self.config.stable_episodes, self.config.stable_after_failure
+        if after is not None and any(not e.success for e in self.history):
+            return max(k, after)
+        return k
+
+    def _imagined_needed(self) -> int:
+        n = self.config.imagined_episodes
+        return math.ceil(self.config.imagined_success * n - 1e-9)
 
     def _stable(self) -> bool:
-        """The last ``stable_episodes`` real episodes succeeded and tracked well: with a stable
-        tracking MSE, or from a start box without diverging."""
-        k = self.config.stable_episodes
+        """The last :meth:`required_in_a_row` real episodes succeeded and tracked well: with a
+        stable tracking MSE, or from a start box without diverging."""
+        k = self.required_in_a_row()
         recent = self.history[-k:]
         if len(recent) < k or not all(e.success for e in recent):
             return False
@@ -273,15 +317,35 @@ class ClosedLoopLearner:
         bound = self.config.mse_rtol * mse.mean() + self.config.mse_atol
         return bool(np.all(np.abs(mse - mse.mean()) <= bound))
 
-    def imagine(self, episodes: int) -> float:
-        """Success rate of a copy of the controller over ``episodes`` episodes in the learned
-        model, under the learning noise (nothing is learned, nothing real is run)."""
+    def imagine(
+        self,
+        episodes: int,
+        *,
+        errors: ModelErrors | None = None,
+        allowed_failures: int | None = None,
+    ) -> tuple[int, int]:
+        """A copy of the controller's episodes in the learned model, under the learning noise
+        and ``errors`` (nothing is learned, nothing real is run).
+
+        Args:
+            episodes: how many to run.
+            errors: the model's measured errors, whose local estimate is added to its
+                predictions (None: none).
+            allowed_failures: stop once more than this many have failed (None: run all).
+
+        Returns:
+            ``(successes, episodes run)``.
+        """
         controller = copy.deepcopy(self.controller)
         noise = ProcessNoise(force_std=self.config.learning_noise)
         wins = 0
-        for _ in range(episodes):
+        for run in range(1, episodes + 1):
             dream = ModelPlant(
-                controller.model, self.plant, noise=noise, rng=int(self.rng.integers(2**31))
+                controller.model,
+                self.plant,
+                noise=noise,
+                rng=int(self.rng.integers(2**31)),
+                errors=errors,
             )
             record = run_episode(
                 controller,
@@ -292,7 +356,9 @@ class ClosedLoopLearner:
                 until_decided=self.config.until_decided,
             )
             wins += record.success
-        return wins / episodes
+            if allowed_failures is not None and run - wins > allowed_failures:
+                break
+        return wins, run
 
     def run(self) -> list[EpisodeSummary]:
         """Episodes until :attr:`solved` or ``config.max_episodes``."""
@@ -342,6 +408,7 @@ class ClosedLoopLearner:
         self.history.append(summary)
         previous = self.history[-2].successes_in_a_row if len(self.history) > 1 else 0
         summary.successes_in_a_row = previous + 1 if summary.success else 0
+        summary.required_in_a_row = self.required_in_a_row()
         new = run_transitions(record.states, record.actions, valid=record.valid)
         # The imagined episodes judge the controller learning would return: its model has
         # learned this episode, or, holding a stop's window back (verify_frozen), not.
@@ -362,10 +429,37 @@ class ClosedLoopLearner:
             self.callback(self, summary, record)
         return summary
 
+    def dream_errors(self) -> ModelErrors | None:
+        """The errors the imagined episodes add (``config.imagined_errors``): the model's on
+        every real transition it has, learned or held back."""
+        if not self.config.imagined_errors:
+            return None
+        real = TransitionBuffer.empty(*self.data.dims)
+        for part in (self.data, self.pending):
+            real.extend(part.states, part.actions, part.next_states)
+        if not len(real):
+            return None
+        errors = model_errors(self.model, real.states, real.actions, real.next_states)
+        half_range = (np.asarray(self.plant.action_high) - self.plant.action_low) / 2
+        return ModelErrors(
+            states=real.states,
+            actions=real.actions,
+            errors=errors,
+            weights=self.task.weights,
+            action_weights=1.0 / half_range,
+        )
+
     def _confirm(self, summary: EpisodeSummary) -> None:
         """Run the stop rule's imagined episodes after a stable run of successes."""
-        if self.config.imagined_episodes and self._stable():
-            summary.imagined_success = self.imagine(self.config.imagined_episodes)
+        n = self.config.imagined_episodes
+        if n and self._stable():
+            allowed = n - self._imagined_needed()
+            errors = self.dream_errors()
+            if errors is not None:
+                summary.model_error_rms = np.sqrt(np.mean(errors.errors**2, axis=0)).tolist()
+            wins, run = self.imagine(n, errors=errors, allowed_failures=allowed)
+            summary.imagined_success = wins / run
+            summary.imagined_run, summary.imagined_wins = run, wins
 
     def _episode_task(self) -> Task:
         """The task the next episode is judged by: the learning task, but the task itself once
@@ -375,7 +469,7 @@ class ClosedLoopLearner:
             streak = len(self.history) - self.model_episode
         else:
             streak = self.history[-1].successes_in_a_row if self.history else 0
-        if streak >= self.config.stable_episodes - 1:
+        if streak >= self.required_in_a_row() - 1:
             return self.task
         return self.learning_task
 
@@ -384,7 +478,7 @@ class ClosedLoopLearner:
         them back: a success's while its window is not full, and those of the episode that
         stopped learning (the controller that stops is the one that passed)."""
         self.pending.extend(new.states, new.actions, new.next_states)
-        window_open = len(self.history) - self.model_episode < self.config.stable_episodes
+        window_open = len(self.history) - self.model_episode < self.required_in_a_row()
         passing = self.history[-1].success and window_open
         if self.config.verify_frozen and (passing or self.solved):
             return
@@ -394,9 +488,44 @@ class ClosedLoopLearner:
         )
         self.model_episode = len(self.history)
 
+    def evidence(self) -> dict:
+        """What the stop rule saw: the real episodes, the successes in a row it asked for, and
+        the last imagined episodes, each success rate with its Wilson interval
+        (:func:`~rompla.phases.evidence.success_interval`)."""
+        config, history = self.config, self.history
+        wins = sum(e.success for e in history)
+        dreamt = [e for e in history if e.imagined_run]
+        last = dreamt[-1] if dreamt else None
+        return {
+            "rule": {
+                "successes_in_a_row": self.required_in_a_row(),
+                "imagined_episodes": config.imagined_episodes,
+                "imagined_success": config.imagined_success,
+                "imagined_errors": config.imagined_errors,
+            },
+            "real": {
+                "episodes": len(history),
+                "successes": wins,
+                "failures": len(history) - wins,
+                "successes_in_a_row": history[-1].successes_in_a_row if history else 0,
+                "interval": success_interval(wins, len(history)) if history else None,
+            },
+            "imagined": None
+            if last is None
+            else {
+                "after_episode": last.episode,
+                "episodes": last.imagined_run,
+                "successes": last.imagined_wins,
+                "interval": success_interval(last.imagined_wins, last.imagined_run),
+                "model_error_rms": last.model_error_rms,
+            },
+        }
+
     def summary(self) -> dict:
         return {
             "success": self.solved,
+            "verdict": self.verdict,
+            "evidence": self.evidence(),
             "episodes": len(self.history),
             "real_interaction_s": self.real_interaction_s,
             "wall_s": sum(e.wall_s for e in self.history),

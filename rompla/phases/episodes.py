@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rompla.control.controller import Controller
+from rompla.phases.evidence import success_interval
 from rompla.plants.base import Plant
 from rompla.tasks.task import Task
 from rompla.utils import as_rng, wrap_angles
@@ -179,13 +180,17 @@ def evaluate(
         rng: seeds the plants and the starts.
 
     Returns:
-        ``success_rate``, ``episodes``, ``mean_tracking_mse``, ``reached_goal_rate``,
+        ``success_rate``, ``success_interval`` (its Wilson 95 % interval, ``[low, high]``:
+        :func:`~rompla.phases.evidence.success_interval`), ``episodes``,
+        ``mean_tracking_mse``, ``reached_goal_rate``,
         ``mean_act_ms`` (the control steps alone), and for a controller that chooses how to
         begin (:attr:`Controller.last_start`): ``start_kinds`` (how many episodes began each
         way), ``start_s_median`` and ``start_s_max`` (its wall clock before the first step),
         ``success_by_kind``, and ``replans`` (re-plans during episodes, after tracking
         diverged).
     """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
     rng = as_rng(rng)
     results, act_s, steps, choices = [], 0.0, 0, []
     for _ in range(episodes):
@@ -206,9 +211,11 @@ def evaluate(
         steps += len(record.actions)
         results.append(record)
     mse = [r.tracking_mse for r in results if np.isfinite(r.tracking_mse)]
+    wins = sum(r.success for r in results)
     out = {
         "episodes": episodes,
-        "success_rate": float(np.mean([r.success for r in results])),
+        "success_rate": wins / episodes,
+        "success_interval": list(success_interval(wins, episodes)),
         "reached_goal_rate": float(np.mean([r.reached_goal for r in results])),
         "mean_tracking_mse": float(np.mean(mse)) if mse else float("nan"),
         "mean_act_ms": 1e3 * act_s / max(steps, 1),

@@ -336,6 +336,9 @@ def _summary(kipla: KiPLA, learner: ClosedLoopLearner | None, wall_s: float) -> 
     return {
         "task": kipla.task.name,
         "success": bool(kipla.solved and learner is not None and learner.solved),
+        # "not verified": phase 2 succeeded, but its stop rule never passed
+        "verdict": "not solved" if learner is None else learner.verdict,
+        "evidence": None if learner is None else learner.evidence(),
         "phase1_success": kipla.solved,
         "phase2_success": bool(learner is not None and learner.solved),
         "real_interaction_s": phase1_s + phase2_s,

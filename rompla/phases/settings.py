@@ -34,26 +34,31 @@ Its rules:
   narrower fields in angle it favoured long, pumping swing-ups: on dm_control's cart-pole
   (tuning seeds 10-12) plans of 2.1-5.4 s against 1.6-1.8 s, and suite returns of 726 / 789 /
   726, against 858 and 862 on seeds 10 and 12 with the shortest.
-- **Phase 2 stops after one success confirmed in the model**: the success is followed by
-  twenty episodes of the same controller in the learned model under the learning noise
-  (``imagined_episodes``), and 95 % of them must succeed.  With the features the first
-  phase-2 episode mostly balanced, and the rule took 10 s of phase 2 on the paper's cart-pole
-  (30-40 s with three stable real successes, the rule before).  With the plain angle the same
-  rule passed controllers that then held 28 % and 34 % at 1 N: the model judged its own
-  controller kindly, and three real successes were needed.  Holding successes back until
-  their window passes or fails, so that all of them run the model that stops
-  (``Phase2Config.verify_frozen``), lifted one seed from 58 % to 98 % but stopped two at 67 %
-  and 31 %: successes of a model that learned nothing from them are weak evidence, and the
-  successes teach.  So it is off.  A start box's stop rule asks that the
-  successes did not diverge from where the controller meant to go.  Asking it of every task was
-  tried and dropped: on dm_control's cart-pole, where re-plans ahead are common, phase 2 then
-  ran all its 25 episodes (seed 0).  Re-planning ahead when a regulation leaves its predicted
-  closed loop was tried and dropped too: it lowered a weakly learned controller's success from
-  random starts from 83 % to 75 %.  So was regulating instead of re-planning once the reference
-  had ended (a swing-up that overshot the top): phase 2 on tuning seed 13 took 139 s instead
-  of 40 s, successes and falls alternating.  A re-plan there leads one block, not a whole
-  horizon (:mod:`rompla.control.replanning`): from random starts tuning seeds 10-13 then held
-  100 % each (98 / 96 / 98 / 100 % with whole-horizon leads).
+- **Phase 2 stops after one success confirmed in the model**: the success is followed by twenty
+  episodes of the same controller in the learned model under the learning noise and the model's
+  local bias (``imagined_errors``: fitted, where the dream is, to the model's one-step errors on
+  all its real transitions; :class:`~rompla.plants.model_plant.ModelErrors`), and 95 % of them
+  must succeed.  Once any phase-2 episode has failed, three successes in a row are asked for
+  (``stable_after_failure``).  Without the bias and the longer run the rule passed a controller
+  after ten failures and one success that then held 24 % at 10 % noise (``rompla bench
+  generality``, seed 2026, draw 8).  The design notes (``docs/design-notes.md``) give the
+  variants measured.  With the features the first phase-2 episode mostly
+  balanced, and the rule took 10 s of phase 2 on the paper's cart-pole (30-40 s with three
+  stable real successes, the rule before).  With the plain angle the same rule passed
+  controllers that then held 28 % and 34 % at 1 N: the model judged its own controller kindly,
+  and three real successes were needed.  Holding successes back until their window passes or
+  fails, so that all of them run the model that stops (``Phase2Config.verify_frozen``), lifted
+  one seed from 58 % to 98 % but stopped two at 67 % and 31 %: successes of a model that learned
+  nothing from them are weak evidence, and the successes teach.  So it is off.  A start box's
+  stop rule asks that the successes did not diverge from where the controller meant to go.
+  Asking it of every task was tried and dropped: on dm_control's cart-pole, where re-plans ahead
+  are common, phase 2 then ran all its 25 episodes (seed 0).  Re-planning ahead when a
+  regulation leaves its predicted closed loop was tried and dropped too: it lowered a weakly
+  learned controller's success from random starts from 83 % to 75 %.  So was regulating instead
+  of re-planning once the reference had ended (a swing-up that overshot the top): phase 2 on
+  tuning seed 13 took 139 s instead of 40 s, successes and falls alternating.  A re-plan there
+  leads one block, not a whole horizon (:mod:`rompla.control.replanning`): from random starts
+  tuning seeds 10-13 then held 100 % each (98 / 96 / 98 / 100 % with whole-horizon leads).
 - **Phase 2's model converges after each episode**: ten passes over all its transitions,
   phase 1's too (see the comment below), since a balancing controller's data vary little
   along the pole's angle.
@@ -119,6 +124,7 @@ GA_GENERATIONS = 3
 FINISHES = 2
 PHASE2_REPLAY_PASSES = 10
 IMAGINED_EPISODES = 20
+SUCCESSES_AFTER_FAILURE = 3
 
 
 @dataclass(frozen=True)
@@ -223,6 +229,11 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             # held 28 % and 34 % at 1 N); noise in the dreams cannot show that.
             stable_episodes=1,
             imagined_episodes=IMAGINED_EPISODES,
+            # A dream faces the model's local bias as well as the noise, and after a failure
+            # the real successes must form a run: a model judges its own controller kindly
+            # where it is wrong (the module docstring).
+            imagined_errors=True,
+            stable_after_failure=SUCCESSES_AFTER_FAILURE,
             # Tracking MSEs that differ by less than half the phase-1 match tolerance, squared,
             # differ by noise: without it, episodes that end at the mountain car's flag (MSEs
             # of 0.002-0.01) never counted as stable.

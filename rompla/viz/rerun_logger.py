@@ -10,6 +10,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from rompla.phases.evidence import success_interval
 from rompla.viz.logger import split_at_wraps
 
 __all__ = ["RerunLogger"]
@@ -212,10 +213,14 @@ class RerunLogger:
         if np.isfinite(episode.tracking_mse):
             self.rec.log("phase2/tracking_mse", rr.Scalars(episode.tracking_mse))
         self.rec.log("phase2/success", rr.Scalars(float(episode.success)))
-        # the stop rule's count, and the episode it stopped at
+        # the stop rule's evidence: successes in a row against those it asks for, the imagined
+        # episodes' success rate with the low end of its interval, and the episode it stopped at
         self.rec.log("phase2/successes_in_a_row", rr.Scalars(episode.successes_in_a_row))
+        self.rec.log("phase2/required_in_a_row", rr.Scalars(episode.required_in_a_row))
         if episode.imagined_success is not None:
+            low, _ = success_interval(episode.imagined_wins, episode.imagined_run)
             self.rec.log("phase2/imagined_success", rr.Scalars(episode.imagined_success))
+            self.rec.log("phase2/imagined_success_low", rr.Scalars(low))
         # successes the model has not learned yet: they verify the model as it is
         self.rec.log("phase2/pending_steps", rr.Scalars(episode.pending_steps))
         if episode.stop:
@@ -223,8 +228,9 @@ class RerunLogger:
                 "phase2/stop",
                 rr.TextLog(
                     f"stopped after episode {episode.episode}: {episode.successes_in_a_row} "
-                    f"successes in a row, {episode.real_interaction_s:.1f} s of phase-2 "
-                    "interaction"
+                    f"successes in a row ({episode.required_in_a_row} asked for), "
+                    f"{episode.imagined_wins} of {episode.imagined_run} imagined episodes, "
+                    f"{episode.real_interaction_s:.1f} s of phase-2 interaction"
                 ),
             )
         self.rec.log("phase2/act_ms", rr.Scalars(episode.act_ms))
