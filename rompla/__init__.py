@@ -17,6 +17,7 @@ from rompla.learning.lwpr import LWPR
 from rompla.learning.model import ForwardModel, LWPRModel, ModelStructure, TrueModel
 from rompla.phases.closed_loop import ClosedLoopLearner, Phase2Config
 from rompla.phases.episodes import evaluate, run_episode
+from rompla.phases.evidence import model_errors, success_interval
 from rompla.phases.kipla import KiPLA, KiPLAConfig
 from rompla.phases.pipeline import learn, learn_phase1, load_model, new_model
 from rompla.phases.settings import Settings, derive_settings, load_settings
@@ -25,7 +26,7 @@ from rompla.plants.base import Plant, ProcessNoise
 from rompla.plants.cartpole import CartPoleEquations, CartPoleParams, cartpole_plant, cartpole_rate
 from rompla.plants.dmc import DmControlPlant, SuiteGoal, make_suite, suite_score
 from rompla.plants.gymnasium_env import GymnasiumPlant
-from rompla.plants.model_plant import ModelPlant
+from rompla.plants.model_plant import ModelErrors, ModelPlant
 from rompla.plants.mountain_car import MountainCarParams, MountainCarPlant
 from rompla.plants.mujoco_plant import MujocoPlant, StateVariable, model_path
 from rompla.tasks.registry import TASKS, make
@@ -52,6 +53,7 @@ __all__ = [
     "KiPLA",
     "KiPLAConfig",
     "LWPRModel",
+    "ModelErrors",
     "ModelPlant",
     "ModelStructure",
     "MountainCarParams",
@@ -77,9 +79,11 @@ __all__ = [
     "load_settings",
     "make",
     "make_suite",
+    "model_errors",
     "model_path",
     "new_model",
     "run_episode",
     "smooth",
+    "success_interval",
     "suite_score",
 ]
