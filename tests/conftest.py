@@ -52,3 +52,21 @@ def mountain_car_learned(tmp_path_factory):
     args = ["learn", "mountain-car", "--seed", "0", "--out", str(out), "--quiet"]
     assert main([*args, "--record", str(out / "run.rrd")]) == 0
     return out
+
+
+@pytest.fixture
+def car_phase2(mountain_car_learned):
+    """``(**config) -> ClosedLoopLearner``: phase 2 on the mountain car from the learned
+    controller, in episodes long enough to reach the flag, stopped after one success unless
+    ``config`` says otherwise."""
+    from rompla.control.controller import load_controller
+    from rompla.phases.closed_loop import ClosedLoopLearner, Phase2Config
+
+    def make(**config):
+        plant, task = rompla.make("mountain-car")
+        options = {"episode_seconds": 200.0, "until_decided": True, "stable_episodes": 1}
+        config = Phase2Config(**(options | config))
+        controller = load_controller(mountain_car_learned)
+        return ClosedLoopLearner(plant, task, controller, config=config, rng=0)
+
+    return make

@@ -635,20 +635,12 @@ def test_imagined_episodes_are_the_controllers_episodes_in_the_model(mountain_ca
 
 
 @pytest.mark.parametrize("verify_frozen", [False, True])
-def test_the_imagined_episodes_judge_the_model_that_would_stop(mountain_car_learned, verify_frozen):
+def test_the_imagined_episodes_judge_the_model_that_would_stop(car_phase2, verify_frozen):
     """After a success the model in the dreams is the one learning would end with: the one
     that learned the success, or with verify_frozen (a stop holds its episode back) the
     one it ran."""
-    plant, task = rompla.make("mountain-car")
-    controller = load_controller(mountain_car_learned)
-    config = Phase2Config(
-        episode_seconds=200.0,
-        until_decided=True,
-        stable_episodes=1,
-        imagined_episodes=1,
-        verify_frozen=verify_frozen,
-    )
-    learner = ClosedLoopLearner(plant, task, controller, config=config, rng=0)
+    learner = car_phase2(imagined_episodes=1, verify_frozen=verify_frozen)
+    controller = learner.controller
     before = controller.model.n_samples_seen
     dreamt_with = []
     imagine = learner.imagine

@@ -2,14 +2,13 @@
 that replay them, and runs whose "solved" the rule has not earned."""
 
 import json
-from dataclasses import replace
 
 import numpy as np
 import pytest
 
 import rompla
 from rompla.cli import NOT_SOLVED, main
-from rompla.control.controller import Controller, load_controller
+from rompla.control.controller import Controller
 from rompla.learning.model import TrueModel
 from rompla.phases.closed_loop import ClosedLoopLearner, EpisodeSummary, Phase2Config
 from rompla.phases.evidence import model_errors, success_interval
@@ -202,21 +201,11 @@ def test_failures_then_one_success_do_not_stop_learning():
         Phase2Config(stable_after_failure=0)
 
 
-def test_a_success_whose_dreams_disagree_does_not_stop(mountain_car_learned):
-    """The car reaches its flag for real, but the dreams replay an error that brakes it
-    (a model that got the motor wrong): the rule does not pass, the run is not verified, and
+def test_a_success_whose_dreams_disagree_does_not_stop(car_phase2):
+    """The car reaches its flag for real, but the dreams add an error that brakes it (a
+    model that got the motor wrong): the rule does not pass, the run is not verified, and
     the dreams end as soon as the rule cannot pass."""
-    plant, task = rompla.make("mountain-car")
-    controller = load_controller(mountain_car_learned)
-    config = Phase2Config(
-        episode_seconds=200.0,
-        until_decided=True,
-        stable_episodes=1,
-        imagined_episodes=2,
-        imagined_success=1.0,
-        imagined_errors=True,
-    )
-    learner = ClosedLoopLearner(plant, task, controller, config=config, rng=0)
+    learner = car_phase2(imagined_episodes=2, imagined_success=1.0, imagined_errors=True)
     brake = ModelErrors(
         states=np.array([[-0.5, 0.0]]),
         actions=np.zeros((1, 1)),
@@ -234,19 +223,11 @@ def test_a_success_whose_dreams_disagree_does_not_stop(mountain_car_learned):
     np.testing.assert_allclose(evidence["imagined"]["interval"], success_interval(0, 1))
 
 
-def test_the_dreams_face_the_models_errors_on_all_its_real_transitions(mountain_car_learned):
+def test_the_dreams_face_the_models_errors_on_all_its_real_transitions(car_phase2):
     """After a success the dreams add the errors of the model that dreams (the one that
     learned the success) on every real transition the learner holds."""
-    plant, task = rompla.make("mountain-car")
-    controller = load_controller(mountain_car_learned)
-    config = Phase2Config(
-        episode_seconds=200.0,
-        until_decided=True,
-        stable_episodes=1,
-        imagined_episodes=2,
-        imagined_errors=True,
-    )
-    learner = ClosedLoopLearner(plant, task, controller, config=config, rng=0)
+    learner = car_phase2(imagined_episodes=2, imagined_errors=True)
+    controller, task = learner.controller, learner.task
     seen = []
     imagine = learner.imagine
 
@@ -266,8 +247,7 @@ def test_the_dreams_face_the_models_errors_on_all_its_real_transitions(mountain_
     np.testing.assert_allclose(summary.model_error_rms, np.sqrt(np.mean(expected**2, axis=0)))
     np.testing.assert_array_equal(errors.weights, task.weights)
     assert learner.evidence()["imagined"]["model_error_rms"] == summary.model_error_rms
-    off = ClosedLoopLearner(plant, task, controller, config=replace(config, imagined_errors=False))
-    assert off.dream_errors() is None
+    assert car_phase2(imagined_episodes=2).dream_errors() is None
 
 
 def test_an_unverified_run_says_so_and_exits_3(mountain_car_learned, tmp_path, capsys):
