@@ -221,6 +221,7 @@ def test_a_success_whose_dreams_disagree_does_not_stop(car_phase2):
     evidence = learner.evidence()
     assert evidence["real"]["successes"] == 1 and evidence["imagined"]["episodes"] == 1
     np.testing.assert_allclose(evidence["imagined"]["interval"], success_interval(0, 1))
+    assert evidence["confidence"] == evidence["imagined"]["interval"][0]
 
 
 def test_the_dreams_face_the_models_errors_on_all_its_real_transitions(car_phase2):

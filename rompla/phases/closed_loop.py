@@ -496,7 +496,11 @@ class ClosedLoopLearner:
         wins = sum(e.success for e in history)
         dreamt = [e for e in history if e.imagined_run]
         last = dreamt[-1] if dreamt else None
+        imagined = None if last is None else success_interval(last.imagined_wins, last.imagined_run)
         return {
+            # the low end of the last imagined episodes' interval: with 95 % confidence the
+            # controller succeeds at least this often in the model (None: none were run)
+            "confidence": None if imagined is None else imagined[0],
             "rule": {
                 "successes_in_a_row": self.required_in_a_row(),
                 "imagined_episodes": config.imagined_episodes,
@@ -516,7 +520,7 @@ class ClosedLoopLearner:
                 "after_episode": last.episode,
                 "episodes": last.imagined_run,
                 "successes": last.imagined_wins,
-                "interval": success_interval(last.imagined_wins, last.imagined_run),
+                "interval": imagined,
                 "model_error_rms": last.model_error_rms,
             },
         }
