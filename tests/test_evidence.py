@@ -251,6 +251,63 @@ def test_the_dreams_face_the_models_errors_on_all_its_real_transitions(car_phase
     assert car_phase2(imagined_episodes=2).dream_errors() is None
 
 
+def test_a_success_its_siblings_fail_does_not_stop(car_phase2):
+    """The dreams in the model pass, but the sibling models the data allow disagree (here: a
+    car without a motor): the rule does not pass, and the evidence shows both sets."""
+    learner = car_phase2(imagined_episodes=2, imagined_siblings=True)
+    learner.sibling = lambda: TrueModel.of_plant(
+        rompla.MountainCarPlant(rompla.MountainCarParams(power=0.0))
+    )
+    summary = learner.episode()
+    assert summary.success and (summary.imagined_wins, summary.imagined_run) == (2, 2)
+    assert (summary.sibling_wins, summary.sibling_run) == (0, 1)  # no failure allowed
+    assert not learner.solved and learner.verdict == "not verified"
+    evidence = learner.evidence()
+    assert evidence["siblings"]["successes"] == 0 and evidence["rule"]["imagined_siblings"]
+    np.testing.assert_allclose(evidence["siblings"]["interval"], success_interval(0, 1))
+    assert evidence["confidence"] == evidence["siblings"]["interval"][0]
+    # siblings that are the car itself agree with the model: the rule passes
+    learner = car_phase2(imagined_episodes=2, imagined_siblings=True)
+    learner.sibling = lambda: TrueModel.of_plant(rompla.MountainCarPlant())
+    summary = learner.episode()
+    assert (summary.sibling_wins, summary.sibling_run) == (2, 2) and learner.solved
+
+
+def test_a_sibling_learns_a_bootstrap_resample_of_every_real_transition(car_phase2):
+    learner = car_phase2(imagined_episodes=0, replay_passes=2)
+    learner.episode()
+    real = len(learner.data)
+    assert real > 0
+    model = learner.controller.model
+    sibling = learner.sibling()
+    assert sibling is not model and sibling.n_samples_seen == 3 * real  # once, then replayed twice
+    fresh = model.unfitted()
+    assert fresh.n_samples_seen == 0 and fresh.lwpr_options == model.lwpr_options
+    np.testing.assert_array_equal(fresh.state_scale, model.state_scale)
+    # the data pin the sibling down where the model learned them: both predict the real
+    # transitions as well as the model does, within the learning's own error
+    states, actions, nxt = learner.data.states, learner.data.actions, learner.data.next_states
+    own = np.abs(model_errors(model, states, actions, nxt)).max(axis=0)
+    theirs = np.abs(model_errors(sibling, states, actions, nxt)).max(axis=0)
+    span = np.ptp(nxt, axis=0)
+    assert np.all(theirs <= own + 0.05 * span)
+    # a model that cannot be rebuilt is its own sibling
+    learner.controller.model = TrueModel.of_plant(rompla.MountainCarPlant())
+    assert learner.sibling() is learner.controller.model
+
+
+def test_a_fresh_model_taught_the_same_transitions_is_the_same_model(car_phase2):
+    learner = car_phase2(imagined_episodes=0)
+    learner.episode()
+    data = learner.data
+    one, two = learner.controller.model.unfitted(), learner.controller.model.unfitted()
+    for m in (one, two):
+        m.update(data.states, data.actions, data.next_states)
+    np.testing.assert_array_equal(
+        one.predict_next(data.states, data.actions), two.predict_next(data.states, data.actions)
+    )
+
+
 def test_an_unverified_run_says_so_and_exits_3(mountain_car_learned, tmp_path, capsys):
     """A run whose phase 2 succeeded, but whose budget ran out before its stop rule passed,
     is "not verified", in its files, its words and its exit status."""

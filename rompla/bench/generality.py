@@ -154,6 +154,12 @@ def why(result: LearnResult, eval_success: float | None) -> str:
         episodes, config = learner.history, learner.config
         won = f"phase 2: {sum(e.success for e in episodes)} of {len(episodes)} episodes succeeded"
         imagined = [e.imagined_success for e in episodes if e.imagined_success is not None]
+        siblings = [e.sibling_wins / e.sibling_run for e in episodes if e.sibling_run]
+        if siblings and max(imagined) >= config.imagined_success:
+            return (
+                f"{won}; in sibling models at most {100 * max(siblings):.0f} % of the noisy "
+                f"episodes did (a stop needs {100 * config.imagined_success:.0f} %)"
+            )
         if imagined:
             return (
                 f"{won}; in the model at most {100 * max(imagined):.0f} % of the noisy episodes "

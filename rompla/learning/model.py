@@ -400,6 +400,18 @@ class LWPRModel:
             lwpr_options=lwpr_options,
         )
 
+    def unfitted(self) -> LWPRModel:
+        """A model of the same construction that has learned nothing (as sklearn's ``clone``)."""
+        return type(self)(
+            state_scale=self.state_scale,
+            action_scale=self.action_scale,
+            dt=self.dt,
+            periodic=self.periodic,
+            state_names=self.state_names,
+            structure=self.structure,
+            lwpr_options=self.lwpr_options,
+        )
+
     @property
     def total_receptive_fields(self) -> int:
         """Total receptive fields over all outputs (0 before any data)."""

@@ -112,6 +112,12 @@ class Phase2Config:
             and phase 2's, held-back ones included), each episode drawn from that estimate's
             uncertainty (:class:`~rompla.plants.model_plant.ModelErrors`): the model is judged
             with what it still gets wrong, not only under the learning noise.
+        imagined_siblings: after the imagined episodes pass, as many again run each in a
+            model of its own (:meth:`ClosedLoopLearner.sibling`: the forward model's
+            construction taught a bootstrap resample of every real transition), while the
+            controller plans with its own model; they must pass too.  Where the data pin
+            the dynamics down the siblings agree with the model; off the data they differ,
+            and a controller that holds only in its own model's guess fails in them.
         learning_noise: force-disturbance std during learning episodes (the plant's units);
             0 learns in the nominal system.
         replay_passes: extra passes of the model over all its transitions (phase 2's, and
@@ -139,6 +145,7 @@ class Phase2Config:
     imagined_episodes: int = 0
     imagined_success: float = 0.95
     imagined_errors: bool = False
+    imagined_siblings: bool = False
     learning_noise: float = 0.0
     replay_passes: int = 0
     smoothing_order: int | None = None
@@ -194,6 +201,9 @@ class EpisodeSummary:
     required_in_a_row: int = 1
     imagined_run: int = 0
     imagined_wins: int = 0
+    # the episodes imagined in sibling models after those (Phase2Config.imagined_siblings)
+    sibling_run: int = 0
+    sibling_wins: int = 0
     # RMS per state dimension of the dreaming model's one-step errors on all its real
     # transitions (Phase2Config.imagined_errors), state units
     model_error_rms: list[float] | None = None
@@ -278,8 +288,10 @@ class ClosedLoopLearner:
             return False
         if self.config.imagined_episodes == 0:
             return True
-        last = self.history[-1]
-        return last.imagined_run > 0 and last.imagined_wins >= self._imagined_needed()
+        last, needed = self.history[-1], self._imagined_needed()
+        if not (last.imagined_run > 0 and last.imagined_wins >= needed):
+            return False
+        return not self.config.imagined_siblings or last.sibling_wins >= needed
 
     @property
     def verdict(self) -> str:
@@ -323,6 +335,7 @@ class ClosedLoopLearner:
         *,
         errors: ModelErrors | None = None,
         allowed_failures: int | None = None,
+        siblings: bool = False,
     ) -> tuple[int, int]:
         """A copy of the controller's episodes in the learned model, under the learning noise
         and ``errors`` (nothing is learned, nothing real is run).
@@ -332,6 +345,8 @@ class ClosedLoopLearner:
             errors: the model's measured errors, whose local estimate is added to its
                 predictions (None: none).
             allowed_failures: stop once more than this many have failed (None: run all).
+            siblings: each episode runs in a new :meth:`sibling` instead, with the sibling's
+                own errors (:meth:`dream_errors`) when ``errors`` are given.
 
         Returns:
             ``(successes, episodes run)``.
@@ -340,12 +355,16 @@ class ClosedLoopLearner:
         noise = ProcessNoise(force_std=self.config.learning_noise)
         wins = 0
         for run in range(1, episodes + 1):
+            world, world_errors = controller.model, errors
+            if siblings:
+                world = self.sibling()
+                world_errors = None if errors is None else self.dream_errors(world)
             dream = ModelPlant(
-                controller.model,
+                world,
                 self.plant,
                 noise=noise,
                 rng=int(self.rng.integers(2**31)),
-                errors=errors,
+                errors=world_errors,
             )
             record = run_episode(
                 controller,
@@ -429,17 +448,44 @@ class ClosedLoopLearner:
             self.callback(self, summary, record)
         return summary
 
-    def dream_errors(self) -> ModelErrors | None:
-        """The errors the imagined episodes add (``config.imagined_errors``): the model's on
-        every real transition it has, learned or held back."""
-        if not self.config.imagined_errors:
-            return None
+    def _real(self) -> TransitionBuffer:
+        """Every real transition the learner holds, learned or held back."""
         real = TransitionBuffer.empty(*self.data.dims)
         for part in (self.data, self.pending):
             real.extend(part.states, part.actions, part.next_states)
+        return real
+
+    def sibling(self) -> ForwardModel:
+        """Another model the real transitions allow: the model's construction (its
+        ``unfitted()``) taught a bootstrap resample of every real transition, then replayed
+        ``config.replay_passes`` times, as the model is.  A model that cannot be rebuilt (one
+        without ``unfitted``, e.g. a true model) is its own sibling."""
+        real = self._real()
+        unfitted = getattr(self.model, "unfitted", None)
+        if unfitted is None or not len(real):
+            return self.model
+        pick = self.rng.integers(len(real), size=len(real))
+        sample = TransitionBuffer(real.states[pick], real.actions[pick], real.next_states[pick])
+        model = unfitted()
+        learn_transitions(
+            model,
+            TransitionBuffer.empty(*real.dims),
+            sample,
+            replay_passes=self.config.replay_passes,
+            rng=self.rng,
+        )
+        return model
+
+    def dream_errors(self, model: ForwardModel | None = None) -> ModelErrors | None:
+        """The errors the imagined episodes add (``config.imagined_errors``): those of
+        ``model`` (default: the controller's) on every real transition, learned or held back."""
+        if not self.config.imagined_errors:
+            return None
+        real = self._real()
         if not len(real):
             return None
-        errors = model_errors(self.model, real.states, real.actions, real.next_states)
+        model = self.model if model is None else model
+        errors = model_errors(model, real.states, real.actions, real.next_states)
         half_range = (np.asarray(self.plant.action_high) - self.plant.action_low) / 2
         return ModelErrors(
             states=real.states,
@@ -460,6 +506,9 @@ class ClosedLoopLearner:
             wins, run = self.imagine(n, errors=errors, allowed_failures=allowed)
             summary.imagined_success = wins / run
             summary.imagined_run, summary.imagined_wins = run, wins
+            if self.config.imagined_siblings and run - wins <= allowed:
+                wins, run = self.imagine(n, allowed_failures=allowed, siblings=True)
+                summary.sibling_run, summary.sibling_wins = run, wins
 
     def _episode_task(self) -> Task:
         """The task the next episode is judged by: the learning task, but the task itself once
@@ -497,15 +546,21 @@ class ClosedLoopLearner:
         dreamt = [e for e in history if e.imagined_run]
         last = dreamt[-1] if dreamt else None
         imagined = None if last is None else success_interval(last.imagined_wins, last.imagined_run)
+        siblings = None
+        if last is not None and last.sibling_run:
+            siblings = success_interval(last.sibling_wins, last.sibling_run)
+        lows = [ci[0] for ci in (imagined, siblings) if ci is not None]
         return {
-            # the low end of the last imagined episodes' interval: with 95 % confidence the
-            # controller succeeds at least this often in the model (None: none were run)
-            "confidence": None if imagined is None else imagined[0],
+            # the lowest low end of the last imagined episodes' intervals: with 95 % confidence
+            # the controller succeeds at least this often in the model and in its siblings
+            # (None: none were run)
+            "confidence": min(lows) if lows else None,
             "rule": {
                 "successes_in_a_row": self.required_in_a_row(),
                 "imagined_episodes": config.imagined_episodes,
                 "imagined_success": config.imagined_success,
                 "imagined_errors": config.imagined_errors,
+                "imagined_siblings": config.imagined_siblings,
             },
             "real": {
                 "episodes": len(history),
@@ -522,6 +577,14 @@ class ClosedLoopLearner:
                 "successes": last.imagined_wins,
                 "interval": imagined,
                 "model_error_rms": last.model_error_rms,
+            },
+            "siblings": None
+            if siblings is None
+            else {
+                "after_episode": last.episode,
+                "episodes": last.sibling_run,
+                "successes": last.sibling_wins,
+                "interval": siblings,
             },
         }
 

@@ -231,8 +231,10 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             imagined_episodes=IMAGINED_EPISODES,
             # A dream faces the model's local bias as well as the noise, and after a failure
             # the real successes must form a run: a model judges its own controller kindly
-            # where it is wrong (the module docstring).
+            # where it is wrong (the module docstring), and each runs in a sibling model
+            # the data allow, which tests the controller off the data (docs/design-notes.md).
             imagined_errors=True,
+            imagined_siblings=True,
             stable_after_failure=SUCCESSES_AFTER_FAILURE,
             # Tracking MSEs that differ by less than half the phase-1 match tolerance, squared,
             # differ by noise: without it, episodes that end at the mountain car's flag (MSEs

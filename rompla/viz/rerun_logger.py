@@ -221,6 +221,9 @@ class RerunLogger:
             low, _ = success_interval(episode.imagined_wins, episode.imagined_run)
             self.rec.log("phase2/imagined_success", rr.Scalars(episode.imagined_success))
             self.rec.log("phase2/imagined_success_low", rr.Scalars(low))
+        if episode.sibling_run:
+            low, _ = success_interval(episode.sibling_wins, episode.sibling_run)
+            self.rec.log("phase2/sibling_success_low", rr.Scalars(low))
         # successes the model has not learned yet: they verify the model as it is
         self.rec.log("phase2/pending_steps", rr.Scalars(episode.pending_steps))
         if episode.stop:
@@ -230,6 +233,7 @@ class RerunLogger:
                     f"stopped after episode {episode.episode}: {episode.successes_in_a_row} "
                     f"successes in a row ({episode.required_in_a_row} asked for), "
                     f"{episode.imagined_wins} of {episode.imagined_run} imagined episodes, "
+                    f"{episode.sibling_wins} of {episode.sibling_run} in sibling models, "
                     f"{episode.real_interaction_s:.1f} s of phase-2 interaction"
                 ),
             )
