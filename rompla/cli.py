@@ -426,7 +426,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 planners=tuple(p for p in args.ompl_planners.split(",") if p),
             )
     print(bench.format_table(result))
-    _write_json(args.json, result)
+    if args.json:
+        from rompla.bench.provenance import provenance
+
+        _write_json(args.json, {**result, "provenance": provenance(args.argv)})
     return 0
 
 
@@ -631,7 +634,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``rompla`` console script."""
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    args.argv = argv  # a bench's result records the command that made it
     try:
         return args.run(args)
     except (ValueError, FileNotFoundError) as err:

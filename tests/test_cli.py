@@ -3,9 +3,11 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
+import rompla
 from rompla.cli import build_parser, main
 
 
@@ -49,6 +51,16 @@ def test_bench_plant_json(tmp_path):
     assert main(["bench", "plant", "--task", "mountain-car", "--json", str(out)]) == 0
     result = json.loads(out.read_text())
     assert result["single_step_per_s"] > 0 and result["rollout_batched_steps_per_s"] > 0
+    # the result says what made it: the command, and the commit of this checkout
+    made = result["provenance"]
+    assert made["command"] == f"rompla bench plant --task mountain-car --json {out}"
+    head = subprocess.run(
+        ["git", "-C", str(Path(rompla.__file__).parent), "rev-parse", "HEAD"],
+        capture_output=True,
+        text=True,
+    )
+    assert made["commit"] == (head.stdout.strip() if head.returncode == 0 else None)
+    assert made["rompla"] == rompla.__version__ and made["date"].endswith("+00:00")
 
 
 def test_bad_task_is_a_clear_error(capsys):

@@ -21,22 +21,12 @@ normalised to peak 1, ``D(x, R) = exp(-1/2 sum_j (x_j - R_j)^2 / d_j)``, so ``K`
 tracking error one unit of (weighted) model uncertainty near the reference is worth".  With a
 mature (or true) model ``std = 0`` and only tracking remains.
 
-Modes (:class:`GALMPCConfig`):
-
-- ``"one_step"``, the paper's: the GA searches the action ``u`` (nu,) minimising eq. 4 for
-  ``S = f(S_t, u)`` against the reference one control period ahead of the selected one.
-- ``"horizon"``: the GA searches ``horizon_blocks`` piecewise-constant action blocks of
-  ``block_steps`` control periods each; the cost is summed along the predicted rollout against
-  the reference ahead (the goal once the reference runs out), plus a rail penalty for predicted
-  states outside the valid region ``[state_low, state_high]``.  Blocks are anchored in time and
-  the population is carried from step to step, shifted by one control period (exact for the
-  previous plan).
-- ``"hybrid"``: one-step while reference remains, horizon once the selected index is the last.
-
-A step costs about ``one_step_ga.max_generations`` (one-step) or ``horizon_blocks * block_steps *
-horizon_ga.max_generations`` (horizon) batched model calls plus the GA's and the cost's arithmetic.
-The one-step cost looks a single control period ahead, so it can track a swing-up but not see a
-fall coming at the top; horizon and hybrid modes can hold the goal.
+Modes (:class:`GALMPCConfig`): ``"one_step"``, the paper's, searches one action against the
+reference one control period ahead; ``"horizon"`` searches ``horizon_blocks`` piecewise-constant
+action blocks, the cost summed along the predicted rollout against the reference ahead (the goal
+once it runs out) plus a penalty for leaving the valid region, the population carried from step
+to step; ``"hybrid"`` is one-step while reference remains, then horizon.  Only the horizon
+modes see a fall coming at the top, so only they can hold the goal.
 """
 
 from __future__ import annotations

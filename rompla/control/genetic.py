@@ -171,7 +171,7 @@ class GeneticOptimizer:
                 others are Gaussian around it with ``spread`` (default ``mutation_scale``) times
                 the box width.  Default: uniform in the box.
             spread: see ``mean``.
-            candidates: known candidates (k, *shape), clipped into the box.  Without ``costs``
+            candidates: known candidates ``(k, *shape)``, clipped into the box.  Without ``costs``
                 they replace the last members of the first generation (e.g. the last action
                 applied); with ``costs`` (k,) they are an already evaluated generation (e.g. the
                 previous control step's, shifted) that the next :meth:`ask` breeds from.
@@ -214,7 +214,7 @@ class GeneticOptimizer:
 
     @property
     def last_generation(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """The last told candidates (k, *shape) and costs (k,), or None before a ``tell``.
+        """The last told candidates ``(k, *shape)`` and costs ``(k,)``, or None before a ``tell``.
 
         Copies; for warm starts, e.g. ``reset(candidates=shifted(x), costs=c)``.
         """
@@ -241,13 +241,13 @@ class GeneticOptimizer:
 
     # -- ask / tell ----------------------------------------------------------------------------
     def ask(self) -> np.ndarray:
-        """The next generation, shape (population, *shape), inside the bounds."""
+        """The next generation, shape ``(population, *shape)``, inside the bounds."""
         if self._parents is None:
             return self._initial.copy()
         return self._breed(self._parents, self._parent_costs)
 
     def tell(self, population: np.ndarray, costs: np.ndarray) -> GeneticOptimizer:
-        """Report the costs (population,) of candidates (population, *shape); returns ``self``.
+        """Report the costs (population,) of candidates ``(population, *shape)``; returns ``self``.
 
         Non-finite costs (NaN, inf) rank last.
         """

@@ -18,16 +18,11 @@ an episode starts, :func:`choose_start` decides how to begin from the state it s
 
 During an episode, when the state has diverged from the selected reference point by more than
 ``diverge_tolerance``, the controller re-plans *ahead* without missing its period: it commits to
-the next ``lead_periods`` actions of its current horizon plan (open loop, as phase 1 executes;
-default the whole plan, 1 s on the cart-pole: a re-plan takes a median of about half that),
-grows a tree from the state the model predicts at their end, ``lead_batches`` batches of
-expansions per control period (or, with ``step_budget_s``, in what each period leaves of that
-wall clock), and at the end of the lead tracks the path found (unsmoothed: smoothing
-takes longer than a period) if the tree reached the goal and the state is where the model said
-(within ``fit_tolerance`` of the tree's root); else it regulates to the goal and plans ahead
-again while ``max_replans`` allow.  Past the reference's end, where the target is the goal, the
-lead is one block of GAL-MPC's plan at most (``GALMPCConfig.block_steps``): near an unstable
-goal a second of open loop lets the system fall.
+the next ``lead_periods`` actions of its horizon plan (one block of it past the reference's end,
+where a second of open loop near an unstable goal lets the system fall), grows a tree from the
+state the model predicts at their end, ``lead_batches`` batches of expansions per period (or
+what ``step_budget_s`` of wall clock leaves), and then tracks the path found if the state is
+where the model said; else it regulates and plans ahead again while ``max_replans`` allow.
 """
 
 from __future__ import annotations

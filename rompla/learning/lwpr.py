@@ -17,21 +17,6 @@ regression*, JMLR 9 (2008):
 * every output dimension has its own, independent set of RFs.
 
 The hot loops live in :mod:`rompla.learning._lwpr_kernels` (numba, cached on disk).
-
-File format (``LWPR.save``)
----------------------------
-An uncompressed NumPy ``.npz`` archive (no pickled objects) with the entries
-
-``magic``           str, ``"rompla.learning.LWPR"``
-``format_version``  int, currently ``1``
-``params_json``     str, JSON of :meth:`LWPR.get_params` (arrays as nested lists; floats
-                    are written with ``repr`` precision and therefore round-trip exactly)
-``fitted``          bool; if true also:
-``n_samples_seen``  int; ``mean_x``, ``var_x`` (n_in,) running input statistics
-``out{d}_n_rf``, ``out{d}_n_pruned``  int, for every output d
-``out{d}_rf_mat``, ``out{d}_rf_pmat``, ``out{d}_rf_pvec``, ``out{d}_rf_vec``,
-``out{d}_rf_scal``, ``out{d}_rf_int``  the RF state arrays of output d, trimmed to the
-                    ``n_rf`` RFs in use (layout documented in ``_lwpr_kernels``)
 """
 
 from __future__ import annotations
@@ -633,7 +618,18 @@ class LWPR:
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write the model to ``path`` (``.npz``; format in the module docstring)."""
+        """Write the model to ``path``: an uncompressed NumPy ``.npz`` archive (no pickled
+        objects; :meth:`load` reads it) with the entries
+
+        - ``magic``: str, ``"rompla.learning.LWPR"``; ``format_version``: int, currently 1;
+        - ``params_json``: str, JSON of :meth:`get_params` (arrays as nested lists; floats in
+          ``repr`` precision, so they round-trip exactly);
+        - ``fitted``: bool; if true also ``n_samples_seen`` (int), ``mean_x`` and ``var_x``
+          ((n_in,) running input statistics), and for every output ``d``: ``out{d}_n_rf``,
+          ``out{d}_n_pruned`` (int) and the RF state arrays ``out{d}_rf_mat``, ``_rf_pmat``,
+          ``_rf_pvec``, ``_rf_vec``, ``_rf_scal``, ``_rf_int``, trimmed to the ``n_rf`` RFs in
+          use (layout in :mod:`rompla.learning._lwpr_kernels`).
+        """
         params = {}
         for name, v in self.get_params().items():
             params[name] = np.asarray(v).tolist() if isinstance(v, np.ndarray) else v

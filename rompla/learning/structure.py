@@ -22,8 +22,7 @@ Four facts are derived, each from what the MJCF says (:func:`derive_structure`):
    or equality constraint.  The angle then enters the dynamics only through its body's
    rotation, so the model may see it as ``(sin, cos)`` (``ModelStructure.circular``):
    continuous where the angle wraps, and with gravity's torque linear in the features
-   (``circular=False`` leaves the angles plain; :mod:`rompla.phases.settings` has what the
-   features did).
+   (``circular=False`` leaves the angles plain).
 
 Hinge angles are always inputs (gravity acts through them).  Plants that are not MJCF models
 get the plain model.

@@ -2,87 +2,27 @@
 
 :func:`derive_settings` reads the control period ``dt``, the action bounds, the task's horizon
 and sampling box, and (for MJCF plants) the model's structure (:mod:`rompla.learning.structure`).
-Its rules:
+Its rules, each in a sentence (the findings behind them are in ``docs/design-notes.md``):
 
-- **Time scale.** An action is held, in planning and in GAL-MPC's blocks, for about a hundredth
-  of the task's horizon (0.1 s for a 10 s swing-up task), at least one control period.
-- **Near misses are finished, not repeated**: a phase-1 execution that matched its plan but
-  ended just outside the goal region goes on from where it ended, by a plan from there (two
-  at most), instead of a whole new iteration from the start.  On the paper's cart-pole a
-  quarter to a half of phase 1's iterations were such near misses.
-- **GAL-MPC runs three generations** of its GA per control step (see the comment below).
-- **Episodes end once their outcome is decided**: a phase-2 episode ends when the hold breaks
-  (the pole fell), or once the task's hold has passed (the mountain car's flag).  Ending
-  successes earlier, once the goal was held a fifth or a tenth of the horizon, was tried and
-  dropped: controllers then passed the stop rule that failed whole episodes.  So was three
-  GAL-MPC horizons (3 s, ``Phase2Config.success_hold``, the stop rule's last success judged
-  on the task's whole hold), with ``verify_frozen`` (below): over seeds 0-9 of the paper's
-  cart-pole phase 2 fell on some seeds (30.0 to 19.6 s on seed 5), but seed 4 never
-  learned to balance (25 episodes, 21 % at 1 N, against 99 % with whole episodes) and seeds
-  3 and 7 stopped at 81 % and 68 %: the model needs the balancing that whole episodes show.
-- **Angles enter the model as their sine and cosine** wherever the MJCF says only the joint's
-  rotation acts (fact 4 of :mod:`rompla.learning.structure`). With the plain angle the model
-  underrated the pole's instability near upright (d(theta'')/d(theta) 10.9-12.7 against the true
-  15.9 on tuning seeds 10-13). The bias was where the receptive fields sit, not how their PLS
-  converges: least squares with the nearest field's own weights gave 13.4 (LWPR 12.3); the field
-  was centred at 1.8 rad/s, from phase 1's swing-ups.  Refitting a whole run's transitions
-  offline, the features cut the error in the pole's acceleration from 0.79 to 0.31 rad/s^2 (tuning
-  seed 10). Scaling them by the angle's half-width instead of 1 was tried and dropped (phase 1
-  took 19.0 and 20.6 s on tuning seeds 10 and 11, against 12.7 and 10.5).
-- **Phase 1 executes the shortest of five plans** that reach the goal.  The one through where
-  the model has data ("confident") was the default with the plain angle; with the features'
-  narrower fields in angle it favoured long, pumping swing-ups: on dm_control's cart-pole
-  (tuning seeds 10-12) plans of 2.1-5.4 s against 1.6-1.8 s, and suite returns of 726 / 789 /
-  726, against 858 and 862 on seeds 10 and 12 with the shortest.
-- **Phase 2 stops after one success confirmed in the model**: the success is followed by twenty
-  episodes of the same controller in the learned model under the learning noise and the model's
-  local bias (``imagined_errors``: fitted, where the dream is, to the model's one-step errors on
-  all its real transitions; :class:`~rompla.plants.model_plant.ModelErrors`), and 95 % of them
-  must succeed.  Once any phase-2 episode has failed, three successes in a row are asked for
-  (``stable_after_failure``).  Without the bias and the longer run the rule passed a controller
-  after ten failures and one success that then held 24 % at 10 % noise (``rompla bench
-  generality``, seed 2026, draw 8).  The design notes (``docs/design-notes.md``) give the
-  variants measured.  With the features the first phase-2 episode mostly
-  balanced, and the rule took 10 s of phase 2 on the paper's cart-pole (30-40 s with three
-  stable real successes, the rule before).  With the plain angle the same rule passed
-  controllers that then held 28 % and 34 % at 1 N: the model judged its own controller kindly,
-  and three real successes were needed.  Holding successes back until their window passes or
-  fails, so that all of them run the model that stops (``Phase2Config.verify_frozen``), lifted
-  one seed from 58 % to 98 % but stopped two at 67 % and 31 %: successes of a model that learned
-  nothing from them are weak evidence, and the successes teach.  So it is off.  A start box's
-  stop rule asks that the successes did not diverge from where the controller meant to go.
-  Asking it of every task was tried and dropped: on dm_control's cart-pole, where re-plans ahead
-  are common, phase 2 then ran all its 25 episodes (seed 0).  Re-planning ahead when a
-  regulation leaves its predicted closed loop was tried and dropped too: it lowered a weakly
-  learned controller's success from random starts from 83 % to 75 %.  So was regulating instead
-  of re-planning once the reference had ended (a swing-up that overshot the top): phase 2 on
-  tuning seed 13 took 139 s instead of 40 s, successes and falls alternating.  A re-plan there
-  leads one block, not a whole horizon (:mod:`rompla.control.replanning`): from random starts
-  tuning seeds 10-13 then held 100 % each (98 / 96 / 98 / 100 % with whole-horizon leads).
-- **Phase 2's model converges after each episode**: ten passes over all its transitions,
-  phase 1's too (see the comment below), since a balancing controller's data vary little
-  along the pole's angle.
-- **Learning noise.** Phase 2 learns under a force disturbance of a tenth of the largest action
-  half-range, in the actuators' units (1 N for the paper's ±10 N cart), on plants that can be
-  disturbed (``set_noise``).
-- **Budgets scale with the problem.** Blind-RRT's node budget is proportional to the number of
-  held actions a horizon spans: a node is one held action, and the tree must branch out all
-  along a path that long.  KiPLA's iteration budget and phase 2's episode budget are
-  proportional to the model's input dimension (state and action), as the data LWPR needs to
-  cover its input space grows with it.  Each factor is the paper's cart-pole's budget divided by
-  its size (100 held actions per horizon; 4 states and 1 action).  A node budget proportional to
-  the state dimension as well was tried and dropped: the mountain car (2 states, but swing-ups
-  of dozens of holds) then needed 8 iterations instead of 3 and its phase 2 did not converge.
-- **Starting anywhere.** A controller reset away from its references regulates to the goal when
-  GAL-MPC alone gets there in the learned model within twice its horizon, else plans a new
-  reference on the model with phase 1's planner (three fresh trees at most); a start fits a
-  reference within the phase-1 match tolerance, and tracking has diverged at three times it.
-- **Everything else is in normalised units**: LWPR's ``init_D`` in sampling half-widths, the
-  match tolerance and GAL-MPC's costs in the task's weighted metric, so one value serves all.
+- an action is held, in planning and in GAL-MPC's blocks, for a hundredth of the task's horizon,
+  at least one control period;
+- a phase-1 execution that matched its plan but ended just outside the goal goes on by a plan
+  from where it ended (two at most); phase 1 executes the shortest of five plans;
+- GAL-MPC runs three generations of its GA per control step;
+- a phase-2 episode ends once its outcome is decided (the hold broke, or it passed);
+- angles enter the model as their sine and cosine where the MJCF says only the rotation acts;
+- phase 2 stops after a real success (three in a row once an episode failed) that twenty noisy
+  episodes in the learned model, its local bias added, and twenty in sibling models confirm;
+- phase 2's model makes ten passes over all its transitions after each episode, and learns under
+  a force disturbance of a tenth of the largest action half-range;
+- budgets scale with the problem: planner nodes with the held actions a horizon spans, KiPLA
+  iterations and phase-2 episodes with the model's input dimension;
+- a controller reset away from its references regulates when the model says it can, else
+  re-plans with phase 1's planner;
+- everything else is in normalised units (sampling half-widths, the task's weighted metric).
 
-A run may carry explicit settings instead (:class:`Settings`, passed explicitly or read from a
-JSON or TOML file with :func:`load_settings`); ``rompla learn`` writes the settings it used to
-``settings.json``.
+A run may carry explicit settings instead (:class:`Settings`, or a JSON or TOML file read by
+:func:`load_settings`); ``rompla learn`` writes the settings it used to ``settings.json``.
 """
 
 from __future__ import annotations
@@ -208,7 +148,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             replay_passes=2,
             # Of five plans the shortest that reaches the goal is executed.  The one through
             # where the model is surest ("confident") favoured long, pumping swing-ups once
-            # the angle entered as its sine and cosine (the module docstring).
+            # the angle entered as its sine and cosine (docs/design-notes.md).
             plans_per_iteration=5,
             plan_selection="shortest",
             finishes=FINISHES,
@@ -222,7 +162,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             # One real success, confirmed by twenty noisy episodes in the learned model
             # (imagined_episodes, with the model that learned the success): 10 s of phase 2
             # on the paper's cart-pole where three stable successes took 30-40 s.  It is safe
-            # only with the angle's sine and cosine (the module docstring): with the plain
+            # only with the angle's sine and cosine (docs/design-notes.md): with the plain
             # angle, after one episode of balancing the model's d(theta'')/d(theta) near
             # upright was 10.9 against the true 15.9, and a model that underrates the pole's
             # instability dreams of a controller that holds it (it passed controllers that
@@ -231,8 +171,8 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             imagined_episodes=IMAGINED_EPISODES,
             # A dream faces the model's local bias as well as the noise, and after a failure
             # the real successes must form a run: a model judges its own controller kindly
-            # where it is wrong (the module docstring), and each runs in a sibling model
-            # the data allow, which tests the controller off the data (docs/design-notes.md).
+            # where it is wrong; twenty more run in sibling models the data allow, which test
+            # the controller off the data (docs/design-notes.md).
             imagined_errors=True,
             imagined_siblings=True,
             stable_after_failure=SUCCESSES_AFTER_FAILURE,
