@@ -116,15 +116,23 @@ def _is_suite_plant(plant: object) -> bool:
 
 
 def _plant_and_task(args: argparse.Namespace):
-    """The built-in task's plant and task, or an MJCF plant with its task file (and the task
-    file's settings table), the MJCF copied into the run folder."""
+    """The built-in task's plant and task, a suite task with the goal of its task file, or an
+    MJCF plant with its task file (each with the file's settings table), the MJCF copied into
+    the run folder."""
     from rompla.plants.mujoco_plant import MujocoPlant
     from rompla.tasks.registry import make
     from rompla.tasks.task_file import load_task
 
+    if args.task.startswith("dmc:") and args.task_file:
+        from rompla.plants.dmc import load_suite_task
+
+        return load_suite_task(args.task, args.task_file)
     if not args.task.endswith(".xml"):
         if args.task_file:
-            raise ValueError("--task FILE goes with an MJCF model, not a built-in task")
+            raise ValueError(
+                "--task FILE goes with an MJCF model or a dm_control task (dmc:DOMAIN-TASK), "
+                "not a built-in task"
+            )
         return (*make(args.task), None)
     if not args.task_file:
         raise ValueError(f"an MJCF model ({args.task}) needs its task: --task FILE.toml")
@@ -237,6 +245,10 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         noise = ProcessNoise(force_std=args.noise)
         if mjcf.is_file():
             return MujocoPlant(mjcf, noise=noise, rng=seed)
+        if name.startswith("dmc:"):  # its goal may have come from a task file
+            from rompla.plants.dmc import suite_plant
+
+            return suite_plant(name, noise=noise, rng=seed)
         return make(name, noise=noise, rng=seed)[0]
 
     start_noise = None if args.start_noise == 0 else args.start_noise * controller.task.tolerance
@@ -466,7 +478,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--task",
         dest="task_file",
         metavar="FILE",
-        help="the TOML task file of an MJCF model (see rompla/tasks/task_file.py)",
+        help="the TOML task file of an MJCF model, or the goal of a dmc:* task (see "
+        "rompla/tasks/task_file.py)",
     )
     p.add_argument("--phase", choices=["1", "all"], default="all", help="phase 1 only, or both")
     p.add_argument("--seed", type=int, default=0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -15,7 +16,13 @@ from rompla.phases.episodes import draw_start, evaluate
 from rompla.phases.kipla import KiPLA
 from rompla.phases.pipeline import new_model
 from rompla.phases.settings import derive_settings
-from rompla.plants.dmc import DmControlPlant, load_environment, make_suite, suite_score
+from rompla.plants.dmc import (
+    DmControlPlant,
+    load_environment,
+    load_suite_task,
+    make_suite,
+    suite_score,
+)
 from rompla.utils import wrap_angles
 
 
@@ -213,3 +220,83 @@ def test_evaluate_and_phase2_draw_starts_as_the_suite_does(cartpole) -> None:
         expected = _suite_draw(int(rng.integers(2**31)))
         np.testing.assert_allclose(got, wrap_angles(expected, plant.periodic), atol=0)
     assert not np.allclose(firsts[0], task.start)
+
+
+GOAL_FILE = """
+horizon = 5.0
+goal = {slider = 0.0, hinge_1 = 0.0, slider_dot = 0.0, hinge_1_dot = 0.0}
+tolerance = {slider = 0.25, hinge_1 = 0.1, slider_dot = 0.5, hinge_1_dot = 0.5}
+sample_low = {slider = -1.8, hinge_1 = -3.14159, slider_dot = -4.0, hinge_1_dot = -8.0}
+sample_high = {slider = 1.8, hinge_1 = 3.14159, slider_dot = 4.0, hinge_1_dot = 8.0}
+[settings]
+kipla = {max_iterations = 7}
+"""
+
+
+def test_a_task_file_gives_any_suite_task_its_goal(tmp_path) -> None:
+    path = tmp_path / "goal.toml"
+    path.write_text(GOAL_FILE)
+    plant, task, settings = load_suite_task("dmc:cartpole-balance", path, seed=3)
+    assert isinstance(plant, DmControlPlant) and task.name == "dmc:cartpole-balance"
+    assert (
+        task.state_names == plant.state_names == ("slider", "hinge_1", "slider_dot", "hinge_1_dot")
+    )
+    np.testing.assert_array_equal(task.tolerance, [0.25, 0.1, 0.5, 0.5])
+    assert task.horizon == 5.0 and settings == {"kipla": {"max_iterations": 7}}
+    # it starts where the suite's own draw puts it, and its episodes start in that draw
+    np.testing.assert_array_equal(
+        task.start, DmControlPlant("cartpole", "balance", seed=3).initial_state()
+    )
+    assert task.plant_start and task.periodic.tolist() == [False, True, False, False]
+    # the suite gives the start and the name: a file that sets them is refused
+    for extra in ("start = [0.0, 0.0, 0.0, 0.0]\n", 'name = "mine"\n'):
+        path.write_text(extra + GOAL_FILE)
+        with pytest.raises(ValueError, match="must not set them"):
+            load_suite_task("dmc:cartpole-balance", path)
+    path.write_text(GOAL_FILE.replace("horizon = 5.0", ""))
+    with pytest.raises(ValueError, match=r"missing field.*horizon"):
+        load_suite_task("dmc:cartpole-balance", path)
+
+
+@pytest.mark.parametrize("name", ["dmc:acrobot-swingup", "dmc:cartpole-two_poles"])
+def test_built_in_suite_goals_are_where_the_suites_reward_peaks(name) -> None:
+    """The oracle is the suite's own reward: the most it gives, at the goal, and little at the
+    start."""
+    plant, task = make(name)
+    env = load_environment(plant.domain, plant.task_name, seed=0)
+    env.reset()
+
+    def reward(state: np.ndarray) -> float:
+        plant.reset(state)
+        physics = env.physics
+        physics.data.qpos[:] = plant.data.qpos
+        physics.data.qvel[:] = plant.data.qvel
+        physics.forward()
+        return float(env.task.get_reward(physics))
+
+    assert reward(task.goal) == pytest.approx(1.0, abs=1e-6)
+    assert reward(task.start) < 0.5
+    corner = task.goal + task.tolerance * np.where(plant.periodic, 1.0, 0.0)
+    assert reward(corner) > 0.2  # the goal box is near the peak, not elsewhere
+
+
+def test_an_unknown_suite_goal_tells_the_cli_user_what_to_write(tmp_path, capsys) -> None:
+    from rompla.cli import main
+
+    assert main(["learn", "dmc:cartpole-balance", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "--task goal.toml" in err and "goal = {slider = ..., hinge_1 = ..." in err
+    assert "horizon" in err and "dmc:acrobot-swingup" in err  # what it does know
+
+
+def test_the_cli_learns_a_suite_task_with_the_goal_of_its_file(tmp_path) -> None:
+    from rompla.cli import main
+
+    path = tmp_path / "goal.toml"
+    path.write_text(GOAL_FILE)
+    out = tmp_path / "run"
+    args = ["learn", "dmc:cartpole-balance", "--task", str(path), "--out", str(out)]
+    status = main([*args, "--phase", "1", "--max-iterations", "1", "--quiet"])
+    assert status in (0, 3)
+    settings = json.loads((out / "settings.json").read_text())
+    assert settings["kipla"]["max_iterations"] == 1  # the command line over the file's 7

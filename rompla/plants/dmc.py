@@ -23,7 +23,16 @@ from rompla.plants.mujoco_plant import MujocoPlant, StateVariable
 from rompla.tasks.task import Task
 from rompla.utils import wrap_angles
 
-__all__ = ["PREFIX", "SUITE_GOALS", "DmControlPlant", "SuiteGoal", "make_suite", "suite_score"]
+__all__ = [
+    "PREFIX",
+    "SUITE_GOALS",
+    "DmControlPlant",
+    "SuiteGoal",
+    "load_suite_task",
+    "make_suite",
+    "suite_plant",
+    "suite_score",
+]
 
 #: Task names ``dmc:<domain>-<task>`` (``-`` between domain and task, ``_`` inside names).
 PREFIX = "dmc:"
@@ -159,6 +168,20 @@ SUITE_GOALS: dict[tuple[str, str], SuiteGoal] = {
     ("pendulum", "swingup"): SuiteGoal(
         goal=(0.0, 0.0), tolerance=(0.3, 1.0), velocity_bound=(10.0,)
     ),
+    # State (shoulder, elbow, shoulder_dot, elbow_dot); both links point up at zero angles,
+    # and the reward asks for the tip within 0.2 m of the target above.
+    ("acrobot", "swingup"): SuiteGoal(
+        goal=(0.0, 0.0, 0.0, 0.0),
+        tolerance=(0.2, 0.2, 1.0, 1.0),
+        velocity_bound=(10.0, 20.0),
+    ),
+    # State (slider, hinge_1, hinge_2, slider_dot, hinge_1_dot, hinge_2_dot); hinge_2 is the
+    # second pole's angle to the first, so upright in line is zero.
+    ("cartpole", "two_poles"): SuiteGoal(
+        goal=(0.0,) * 6,
+        tolerance=(0.3, 0.2, 0.2, 0.5, 1.0, 1.0),
+        velocity_bound=(5.0, 10.0, 20.0),
+    ),
 }
 
 
@@ -190,15 +213,10 @@ def make_suite(
     Raises:
         ValueError: malformed name, unknown suite task, or no goal known for it.
     """
-    domain, task_name = parse_name(name)
-    _suite(domain, task_name)
-    goal = goal or SUITE_GOALS.get((domain, task_name))
+    plant = suite_plant(name, seed=seed, noise=noise, rng=rng)
+    goal = goal or SUITE_GOALS.get((plant.domain, plant.task_name))
     if goal is None:
-        raise ValueError(
-            f"rompla knows no goal for {name}; pass a SuiteGoal (known: "
-            f"{sorted(f'{PREFIX}{d}-{t}' for d, t in SUITE_GOALS)})"
-        )
-    plant = DmControlPlant(domain, task_name, seed=seed, noise=noise, rng=rng)
+        raise ValueError(_no_goal(name, plant))
     n = plant.state_dim
     if len(goal.goal) != n or len(goal.tolerance) != n:
         raise ValueError(
@@ -227,6 +245,63 @@ def make_suite(
         plant_start=True,
     )
     return plant, task
+
+
+def suite_plant(
+    name: str,
+    *,
+    seed: int = 0,
+    noise: ProcessNoise | None = None,
+    rng: np.random.Generator | int | None = None,
+) -> DmControlPlant:
+    """The plant of the suite task ``name`` (``dmc:<domain>-<task>``), whether or not rompla
+    knows a goal for it.
+
+    Raises:
+        ValueError: malformed name, or no such suite task.
+    """
+    domain, task_name = parse_name(name)
+    _suite(domain, task_name)
+    return DmControlPlant(domain, task_name, seed=seed, noise=noise, rng=rng)
+
+
+def load_suite_task(
+    name: str,
+    path: str | os.PathLike,
+    *,
+    seed: int = 0,
+    noise: ProcessNoise | None = None,
+    rng: np.random.Generator | int | None = None,
+) -> tuple[DmControlPlant, Task, dict | None]:
+    """A suite task with its goal from a TOML task file: the plant, the task and the file's
+    ``[settings]`` table (None without one).
+
+    The file has the layout of :func:`rompla.tasks.task_file.load_task`'s, states named as the
+    plant names them, without ``start`` or ``name``: the task starts in the suite's own draw
+    (:attr:`Task.plant_start`) and is named ``name``.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: a malformed name, no such suite task, or a bad field (named).
+    """
+    from rompla.tasks.task_file import load_task
+
+    plant = suite_plant(name, seed=seed, noise=noise, rng=rng)
+    task, settings = load_task(path, plant, start=plant.initial_state(), name=name)
+    return plant, task, settings
+
+
+def _no_goal(name: str, plant: DmControlPlant) -> str:
+    """What a user writes to give the suite task ``name`` a goal."""
+    names = plant.state_names
+    example = "{" + ", ".join(f"{n} = ..." for n in names) + "}"
+    known = sorted(f"{PREFIX}{d}-{t}" for d, t in SUITE_GOALS)
+    return (
+        f"rompla knows no goal for {name} (it knows {known}). Give one in a task file, "
+        f"`rompla learn {name} --task goal.toml`, with goal = {example}, and tolerance, "
+        f"sample_low and sample_high likewise, and horizon (s); states {list(names)}. "
+        f"From Python, pass make_suite(name, goal=SuiteGoal(...))."
+    )
 
 
 def suite_score(controller, plant: DmControlPlant, *, episodes: int = 10, seed: int = 0) -> dict:

@@ -42,12 +42,28 @@ _START_BOX = ("start_low", "start_high")
 _KNOWN = {"name", "horizon", "weights", "hold", "settings", *_VECTORS, *_START_BOX}
 
 
-def load_task(path: str | os.PathLike, plant: object) -> tuple[Task, dict | None]:
+def load_task(
+    path: str | os.PathLike,
+    plant: object,
+    *,
+    start: np.ndarray | None = None,
+    name: str | None = None,
+) -> tuple[Task, dict | None]:
     """The task in ``path`` for ``plant``, and its ``[settings]`` table (None without one).
+
+    Args:
+        path: the TOML file.
+        plant: names the states (and says which are angles).
+        start: (nx,) where the plant's own draw starts it (a dm_control suite task): the file
+            then gives no ``start`` and the task's episodes start in the plant's draw
+            (``Task.plant_start``).
+        name: the task's name, which the file then does not give (a suite task's is the
+            suite's).
 
     Raises:
         FileNotFoundError: no such file.
-        ValueError: not TOML, or a missing, unknown or malformed field (named).
+        ValueError: not TOML, or a missing, unknown, malformed or (with ``start`` or ``name``)
+            superfluous field (named).
     """
     path = Path(path)
     if not path.is_file():
@@ -60,10 +76,17 @@ def load_task(path: str | os.PathLike, plant: object) -> tuple[Task, dict | None
     if unknown:
         raise ValueError(f"{path}: unknown field(s) {sorted(unknown)}; known: {sorted(_KNOWN)}")
     names = tuple(plant.state_names)
-    missing = [field for field in (*_VECTORS, "horizon") if field not in data]
+    given = {"start": start is not None, "name": name is not None}
+    extra = [field for field, fixed in given.items() if fixed and field in data]
+    if extra:
+        raise ValueError(f"{path}: {extra} come from the plant here; the file must not set them")
+    fields = [f for f in _VECTORS if not (f == "start" and start is not None)]
+    missing = [field for field in (*fields, "horizon") if field not in data]
     if missing:
         raise ValueError(f"{path}: missing field(s) {missing}")
-    vectors = {field: _vector(data[field], names, f"{path}: {field}") for field in _VECTORS}
+    vectors = {field: _vector(data[field], names, f"{path}: {field}") for field in fields}
+    if start is not None:
+        vectors["start"] = np.asarray(start, dtype=float)
     weights = data.get("weights")
     if weights is None:
         span = vectors["sample_high"] - vectors["sample_low"]
@@ -78,12 +101,13 @@ def load_task(path: str | os.PathLike, plant: object) -> tuple[Task, dict | None
     hold = data.get("hold")
     try:
         task = Task(
-            name=str(data.get("name", path.stem)),
+            name=name if name is not None else str(data.get("name", path.stem)),
             state_names=names,
             weights=weights,
             periodic=plant.periodic,
             horizon=float(data["horizon"]),
             hold=None if hold is None else Hold(**hold),
+            plant_start=start is not None,
             **vectors,
             **box,
         )
