@@ -159,47 +159,30 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             max_episodes=EPISODES_PER_INPUT * inputs,
             episode_seconds=task.horizon,
             until_decided=True,
-            # One real success, confirmed by twenty noisy episodes in the learned model
-            # (imagined_episodes, with the model that learned the success): 10 s of phase 2
-            # on the paper's cart-pole where three stable successes took 30-40 s.  It is safe
-            # only with the angle's sine and cosine (docs/design-notes.md): with the plain
-            # angle, after one episode of balancing the model's d(theta'')/d(theta) near
-            # upright was 10.9 against the true 15.9, and a model that underrates the pole's
-            # instability dreams of a controller that holds it (it passed controllers that
-            # held 28 % and 34 % at 1 N); noise in the dreams cannot show that.
+            # One real success, confirmed by noisy episodes imagined in the learned model,
+            # costs one episode of interaction where three stable successes cost three.
             stable_episodes=1,
             imagined_episodes=IMAGINED_EPISODES,
-            # A dream faces the model's local bias as well as the noise, and after a failure
-            # the real successes must form a run: a model judges its own controller kindly
-            # where it is wrong; twenty more run in sibling models the data allow, which test
-            # the controller off the data (docs/design-notes.md).
+            # A model judges its own controller kindly where it is wrong: the dreams add its
+            # local bias, twenty more run in sibling models the data allow (which differ off
+            # the data), and after a failure the real successes must form a run.
             imagined_errors=True,
             imagined_siblings=True,
             stable_after_failure=SUCCESSES_AFTER_FAILURE,
             # Tracking MSEs that differ by less than half the phase-1 match tolerance, squared,
-            # differ by noise: without it, episodes that end at the mountain car's flag (MSEs
-            # of 0.002-0.01) never counted as stable.
+            # differ by noise.
             mse_atol=(MATCH_TOLERANCE / 2) ** 2,
             # Noise is an optional capability of a plant: one without it learns without.
             learning_noise=NOISE_FRACTION_OF_ACTION * action_half_range
             if hasattr(plant, "set_noise")
             else 0.0,
             # Ten passes over all the model's transitions (phase 1's too: ClosedLoopLearner's
-            # ``learned``) after each episode, not two over phase 2's.  LWPR's incremental
-            # regressions converge slowly along an input that varies little in its receptive
-            # field: balancing, the pole's angle spans a twentieth of its sampling half-width,
-            # and after two passes the learned d(theta'')/d(theta) near upright was 58 % of the
-            # true one (9.3 against 15.9 1/s^2, where least squares on the same transitions
-            # gives 17.8).  The controller balanced, then let the cart drift until the pole
-            # fell: 28 % at 1 N (tuning seed 10), 100 % with the true model, and 100 % after
-            # ten more passes over the same data.  Passes cost computation, not interaction.
-            # Ten passes in phase 1 too were tried and dropped: 140 s of phase-1 interaction
-            # over tuning seeds 10-15, against 119 s with two.
+            # ``learned``) after each episode: LWPR's incremental regressions converge slowly
+            # along an input that varies little in its receptive field, as the pole's angle
+            # does while it balances.  Passes cost computation, not interaction.
             replay_passes=PHASE2_REPLAY_PASSES,
-            # Three generations of the GA per control step, not one: with one, dm_control's
-            # cart-pole (10 ms periods) missed the pole at the top of every swing-up and
-            # caught it only on a second swing (suite return 726; 854 with three), and the
-            # paper's cart-pole spent 4 % of its steps in re-plans' leads (none with three).
+            # Three generations of the GA per control step: with one, swing-ups at short
+            # control periods missed the pole at the top.
             mpc=GALMPCConfig(
                 mode="horizon",
                 K=0.0,
@@ -207,11 +190,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
                 horizon_ga=replace(GALMPCConfig().horizon_ga, max_generations=GA_GENERATIONS),
             ),
             # A start fits a reference as closely as an execution must match its plan in
-            # phase 1.  The advance tolerance (the goal box's weighted size) was tried: on the
-            # mountain car, whose goal box spans every velocity, it let a standing car "fit"
-            # a reference point moving at full speed.
-            # Tracking diverged when the state is three match tolerances off its reference
-            # point: successful episodes of the main job's controller stayed within 0.24.
+            # phase 1; tracking diverged at three match tolerances off its reference point.
             replan=ReplanConfig(
                 planner=planner,
                 attempts=REPLAN_ATTEMPTS,
