@@ -88,6 +88,14 @@ def spaced(text: str) -> str:
 
 def summary_line(name: str) -> str:
     result = load(name)
+    commit = result["provenance"]["commit"]
+    return "\n".join(
+        f"{line} {'?' if commit is None else commit[:7]} |"
+        for line in _summary(result).splitlines()
+    )
+
+
+def _summary(result: dict) -> str:
     command = f"`{shown(result['provenance']['command'])}`"
     if bench_of(result) is generality:
         m = result["median"]
@@ -117,7 +125,7 @@ def summary_line(name: str) -> str:
 
 
 def summary() -> str:
-    head = "| command | what | result |\n| --- | --- | --- |\n"
+    head = "| command | what | result | commit |\n| --- | --- | --- | --- |\n"
     return head + "\n".join(summary_line(n) for n in names()) + "\n"
 
 
