@@ -571,21 +571,11 @@ class ClosedLoopLearner:
             },
             "imagined": None
             if last is None
-            else {
-                "after_episode": last.episode,
-                "episodes": last.imagined_run,
-                "successes": last.imagined_wins,
-                "interval": imagined,
-                "model_error_rms": last.model_error_rms,
-            },
+            else _dreams(last.episode, last.imagined_run, last.imagined_wins, imagined)
+            | {"model_error_rms": last.model_error_rms},
             "siblings": None
             if siblings is None
-            else {
-                "after_episode": last.episode,
-                "episodes": last.sibling_run,
-                "successes": last.sibling_wins,
-                "interval": siblings,
-            },
+            else _dreams(last.episode, last.sibling_run, last.sibling_wins, siblings),
         }
 
     def summary(self) -> dict:
@@ -670,6 +660,11 @@ class ClosedLoopLearner:
         if PENDING + "states" in saved.arrays:
             learner.pending = TransitionBuffer.from_arrays(saved.arrays, prefix=PENDING)
         return learner
+
+
+def _dreams(after: int, run: int, wins: int, interval: tuple[float, float]) -> dict:
+    """One set of a stop rule's imagined episodes, as the evidence reports it."""
+    return {"after_episode": after, "episodes": run, "successes": wins, "interval": interval}
 
 
 def _learning_task(task: Task, config: Phase2Config) -> Task:
