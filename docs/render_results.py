@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
-from rompla.bench import generality
+from rompla.bench import generality, systems
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
@@ -67,7 +67,10 @@ HIDDEN = {"--rows", "--json", "--png", "--workers"}
 def table(name: str) -> str:
     """A result file's full table, as its bench prints it, and where it came from."""
     result = load(name)
-    return f"{spaced(bench_of(result).format_table(result))}\n\n{made_by(result)}\n"
+    text = bench_of(result).format_table(result)
+    if not any(line.startswith("|") for line in text.splitlines()):  # a bench's plain text
+        return f"```text\n{text}\n```\n\n{made_by(result)}\n"
+    return f"{spaced(text)}\n\n{made_by(result)}\n"
 
 
 def bench_of(result: dict) -> ModuleType:
@@ -97,10 +100,13 @@ def summary_line(name: str) -> str:
 
 def _summary(result: dict) -> str:
     command = f"`{shown(result['provenance']['command'])}`"
-    if bench_of(result) is generality:
+    if bench_of(result) in (generality, systems):
         m = result["median"]
+        family = (
+            "cart-poles and pendulums" if bench_of(result) is generality else "two-link systems"
+        )
         return (
-            f"| {command} | {result['systems']} drawn cart-poles and pendulums, bench seed "
+            f"| {command} | {result['systems']} drawn {family}, bench seed "
             f"{result['seed']} | {result['learned']} solved, {result['learned_and_robust']} of "
             f"them ≥ {100 * generality.ROBUST:.0f} % at 10 % noise; medians {m['phase1_s']:.1f} s "
             f"+ {m['phase2_s']:.1f} s of interaction |"
@@ -125,8 +131,14 @@ def _summary(result: dict) -> str:
 
 
 def summary() -> str:
+    """One line per result of the benches that learn whole tasks (the component benches'
+    figures are on their own page)."""
     head = "| command | what | result | commit |\n| --- | --- | --- | --- |\n"
-    return head + "\n".join(summary_line(n) for n in names()) + "\n"
+    whole = [n for n in names() if bench_of(load(n)).__name__.rsplit(".", 1)[1] in WHOLE]
+    return head + "\n".join(summary_line(n) for n in whole) + "\n"
+
+
+WHOLE = {"pipeline", "generality", "systems"}
 
 
 def render(name: str) -> str:

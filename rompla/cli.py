@@ -368,8 +368,20 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         with _executor(args) as executor:
             result = bench.run(
-                seed=args.bench_seed,
-                per_kind=args.per_kind,
+                seed=args.bench_seed if args.bench_seed is not None else 2026,
+                per_kind=args.per_kind if args.per_kind is not None else 10,
+                episodes=args.episodes if args.episodes is not None else 50,
+                executor=executor,
+                rows_path=args.rows,
+                on_row=lambda row: print(bench.format_row(row), file=sys.stderr, flush=True),
+            )
+    elif args.what == "systems":
+        from rompla.bench import systems as bench
+
+        with _executor(args) as executor:
+            result = bench.run(
+                seed=args.bench_seed if args.bench_seed is not None else 2027,
+                per_kind=args.per_kind if args.per_kind is not None else 5,
                 episodes=args.episodes if args.episodes is not None else 50,
                 executor=executor,
                 rows_path=args.rows,
@@ -548,8 +560,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "bench",
-        help="benchmarks: plant, lwpr, kipla, planner, closed-loop, generality, controller, "
-        "pipeline, starts",
+        help="benchmarks: plant, lwpr, kipla, planner, closed-loop, generality, systems, "
+        "controller, pipeline, starts",
     )
     p.add_argument(
         "what",
@@ -560,6 +572,7 @@ def build_parser() -> argparse.ArgumentParser:
             "planner",
             "closed-loop",
             "generality",
+            "systems",
             "controller",
             "pipeline",
             "starts",
@@ -609,23 +622,26 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="pipeline: a settings file over each task's derived settings (as `rompla learn`)",
     )
-    p.add_argument("--bench-seed", type=int, default=2026, help="generality: the draws' seed")
-    p.add_argument("--per-kind", type=int, default=10, help="generality: systems of each kind")
+    p.add_argument(
+        "--bench-seed", type=int, help="generality, systems: the draws' seed (2026, 2027)"
+    )
+    p.add_argument("--per-kind", type=int, help="generality, systems: systems of each kind (10, 5)")
     p.add_argument(
         "--workers",
         type=int,
-        help="kipla, closed-loop, generality, pipeline: processes (default: every core)",
+        help="kipla, closed-loop, generality, systems, pipeline: processes (default: every core)",
     )
     p.add_argument(
         "--ray",
         metavar="ADDRESS",
-        help="kipla, closed-loop, generality, pipeline: run on Ray ('local' or an address)",
+        help="kipla, closed-loop, generality, systems, pipeline: run on Ray ('local' or an "
+        "address)",
     )
     p.add_argument(
         "--rows",
         metavar="PATH",
-        help="generality, pipeline, starts: append each finished row to this JSON-lines file; "
-        "given the file of an interrupted run, go on where it stopped",
+        help="generality, systems, pipeline, starts: append each finished row to this "
+        "JSON-lines file; given the file of an interrupted run, go on where it stopped",
     )
     p.add_argument("--time-limit", type=float, default=10.0, help="planner: seconds per trial")
     p.add_argument(

@@ -8,7 +8,7 @@ import pytest
 
 import rompla
 from rompla.cli import main
-from rompla.plants.builder import cartpole_mjcf, pendulum_mjcf
+from rompla.plants.builder import cart_double_pole_mjcf, cartpole_mjcf, pendulum_mjcf, two_link_mjcf
 from rompla.plants.cartpole import CartPoleParams
 from rompla.tasks.task_file import load_task
 
@@ -49,6 +49,55 @@ def test_builder_parameters_reach_the_model():
         cartpole_mjcf(pole_mass=0.0)
     with pytest.raises(ValueError, match="damping"):
         pendulum_mjcf(damping=-1.0)
+
+
+def test_two_link_chains_and_their_motors():
+    arm = _plant(two_link_mjcf(masses=(1.0, 0.5), lengths=(0.6, 0.4), torque_limits=(5.0, 2.0)))
+    assert arm.state_names == ("shoulder", "elbow", "shoulder_dot", "elbow_dot")
+    assert arm.action_names == ("shoulder_motor", "elbow_motor")
+    np.testing.assert_array_equal(arm.action_high, [5.0, 2.0])
+    assert arm.periodic.tolist() == [True, True, False, False]
+    pendubot = _plant(two_link_mjcf(torque_limits=(3.0, None)))
+    acrobot = _plant(two_link_mjcf(torque_limits=(None, 3.0)))
+    assert pendubot.action_names == ("shoulder_motor",) and acrobot.action_names == ("elbow_motor",)
+    # upright and at rest is an equilibrium; tipped, gravity pulls the arm down
+    x, _ = arm.rollout(np.zeros(4), np.zeros((10, 2)))
+    np.testing.assert_allclose(x[0, -1], 0.0, atol=1e-12)
+    x, _ = arm.rollout(np.array([0.1, 0.0, 0.0, 0.0]), np.zeros((10, 2)))
+    assert x[0, -1, 0] > 0.1 and x[0, -1, 2] > 0
+    cdp = _plant(cart_double_pole_mjcf(rail=3.0))
+    assert cdp.state_names == (
+        "slider", "hinge_1", "hinge_2", "slider_dot", "hinge_1_dot", "hinge_2_dot"
+    )  # fmt: skip
+    np.testing.assert_array_equal(cdp.state_high[:3], [3.0, np.pi, np.pi])
+    with pytest.raises(ValueError, match="no motor"):
+        two_link_mjcf(torque_limits=(None, None))
+    with pytest.raises(ValueError, match=r"lengths\[1\]"):
+        two_link_mjcf(lengths=(0.5, 0.0))
+    with pytest.raises(ValueError, match="elbow torque limit"):
+        two_link_mjcf(torque_limits=(1.0, -1.0))
+
+
+def test_scene_poses_the_links_by_forward_kinematics():
+    l1, l2 = 0.6, 0.4
+    arm = _plant(two_link_mjcf(lengths=(l1, l2)))
+    q = np.random.default_rng(0).uniform(-np.pi, np.pi, (5, 2))
+    scene = arm.scene(np.concatenate([q, np.zeros((5, 2))], axis=1))
+    assert scene.names == ("upper", "lower") and scene.kinds == ("capsule", "capsule")
+    np.testing.assert_allclose(scene.sizes[:, 1], [l1 / 2, l2 / 2])
+    # a hinge about y turns the link's +z into (sin q, 0, cos q)
+    upper = l1 / 2 * np.stack([np.sin(q[:, 0]), 0 * q[:, 0], np.cos(q[:, 0])], axis=1)
+    a = q[:, 0] + q[:, 1]
+    lower = 2 * upper + l2 / 2 * np.stack([np.sin(a), 0 * a, np.cos(a)], axis=1)
+    np.testing.assert_allclose(scene.positions[:, 0], upper, atol=1e-12)
+    np.testing.assert_allclose(scene.positions[:, 1], lower, atol=1e-12)
+    # the capsule's axis (either way along it) is the link's direction
+    along = np.einsum(
+        "ti,ti->t", scene.rotations[:, 1, [0, 2], 2], np.stack([np.sin(a), np.cos(a)], 1)
+    )
+    np.testing.assert_allclose(np.abs(along), 1.0, atol=1e-12)
+    with pytest.raises(ValueError, match="trailing dimension 4"):
+        arm.scene(np.zeros((3, 2)))
 
 
 TASK = """

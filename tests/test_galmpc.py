@@ -462,3 +462,38 @@ def test_the_latency_budget_cuts_the_generations_short(monkeypatch):
     np.testing.assert_array_equal(actions[0], actions[1])
     with pytest.raises(ValueError, match="latency_s"):
         GALMPCConfig(latency_s=0.0)
+
+
+def test_a_two_motor_arm_holds_a_pose_against_gravity_with_the_true_model():
+    """The multi-action path: both motors' blocks in the GA, a steady torque that gravity
+    needs (about 4.3 of the shoulder's 6 N m here), the derived settings' budget."""
+    import mujoco
+
+    from rompla.phases.settings import derive_settings
+    from rompla.plants.builder import two_link_mjcf
+
+    model = mujoco.MjModel.from_xml_string(two_link_mjcf(torque_limits=(6.0, 3.0)))
+    plant = rompla.MujocoPlant(model, noise=ProcessNoise(force_std=(0.3, 0.15)), rng=0)
+    pose = np.array([0.8, -1.2, 0.0, 0.0])
+    task = Task(
+        name="arm-hold",
+        state_names=plant.state_names,
+        start=pose,
+        goal=pose,
+        tolerance=np.array([0.2, 0.2, 1.0, 1.0]),
+        weights=2 / np.array([2 * np.pi, 2 * np.pi, 20.0, 30.0]),
+        sample_low=np.array([-np.pi, -np.pi, -10.0, -15.0]),
+        sample_high=np.array([np.pi, np.pi, 10.0, 15.0]),
+        periodic=plant.periodic,
+        horizon=5.0,
+    )
+    config = derive_settings(plant, task).phase2.mpc
+    held = []
+    for seed in range(2):
+        controller = GALMPC.for_plant(None, plant, task, config=config, rng=seed)
+        record = run_episode(controller, plant, task, seconds=1.6)
+        held.append(bool(np.all(task.holds(record.states))))
+        mean = record.actions.mean(axis=0)
+        # the shoulder carries the arm: its mean torque is gravity's, about -4.3 N m
+        assert -5.5 < mean[0] < -3.0 and abs(mean[1]) < 2.0, mean
+    assert all(held), held

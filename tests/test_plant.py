@@ -228,6 +228,31 @@ def test_force_noise_is_an_added_force_from_the_seeded_generator(cartpole):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
 
 
+def test_force_noise_per_actuator():
+    """One std per actuator: equal ones draw what the scalar draws, a zero one disturbs only
+    the others, and a wrong count is named."""
+    import mujoco
+
+    from rompla.plants.builder import two_link_mjcf
+
+    def plant(std):
+        model = mujoco.MjModel.from_xml_string(two_link_mjcf(torque_limits=(5.0, 2.0)))
+        return rompla.MujocoPlant(model, noise=ProcessNoise(force_std=std), rng=7)
+
+    def run(p, pushes=None):
+        p.reset(np.array([0.3, -0.2, 0.0, 0.0]))
+        pushes = np.zeros((20, 2)) if pushes is None else pushes
+        return np.array([p.step(u)[0] for u in pushes])
+
+    np.testing.assert_array_equal(run(plant(0.4)), run(plant((0.4, 0.4))))
+    draws = np.random.default_rng(7).normal(0.0, [0.4, 0.0], (20, 2))
+    np.testing.assert_allclose(run(plant((0.4, 0.0))), run(plant(0.0), draws), atol=1e-12)
+    with pytest.raises(ValueError, match="force_std has 3 values for 2 dimensions"):
+        plant((0.1, 0.2, 0.3))
+    with pytest.raises(ValueError, match="force_std must be finite and >= 0"):
+        ProcessNoise(force_std=(0.1, -1.0))
+
+
 def test_noise_is_reproducible_for_a_seed(cartpole):
     _, task = cartpole
 

@@ -141,7 +141,7 @@ def test_loggers_implement_the_protocol(logger_class):
     methods = _protocol_methods()
     assert set(methods) == {
         "log_run",
-        "log_cartpole",
+        "log_scene",
         "log_kipla_iteration",
         "log_reference",
         "log_phase2_episode",

@@ -30,6 +30,10 @@ def test_the_summary_is_computed_from_the_results():
     summary = render_results.summary()
     for name in render_results.names():
         result = render_results.load(name)
+        command = render_results.shown(result["provenance"]["command"])
+        if result["provenance"]["command"].split()[2] not in render_results.WHOLE:
+            assert command not in summary  # a component bench: on its own page only
+            continue
         if "learned_and_robust" in result:
             assert f"{result['learned']} solved, {result['learned_and_robust']} of" in summary
             continue

@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 import rompla
-from rompla.learning.structure import derive_structure
+from rompla.learning.structure import derive_structure, hinges_in_series
 from rompla.phases.kipla import KiPLA
 from rompla.phases.pipeline import new_model
 from rompla.phases.settings import Settings, derive_settings, load_settings
+from rompla.plants.builder import cart_double_pole_mjcf, pendulum_mjcf, two_link_mjcf
 
 TIMING = ("planning_s", "learning_s")
 
@@ -40,6 +41,25 @@ def test_a_renamed_task_gets_an_identical_run():
     )
 
 
+def _plant(text: str) -> rompla.MujocoPlant:
+    return rompla.MujocoPlant(mujoco.MjModel.from_xml_string(text))
+
+
+def _two_link_task() -> dict:
+    names = ("shoulder", "elbow", "shoulder_dot", "elbow_dot")
+    return dict(
+        state_names=names,
+        start=np.array([np.pi - 0.01, 0, 0, 0]),
+        goal=np.zeros(4),
+        tolerance=np.array([0.2, 0.2, 1.0, 1.0]),
+        weights=np.full(4, 0.1),
+        sample_low=np.array([-np.pi, -np.pi, -10, -10]),
+        sample_high=np.array([np.pi, np.pi, 10, 10]),
+        periodic=np.array([True, True, False, False]),
+        hold=None,
+    )
+
+
 def test_derived_time_scale_and_noise_follow_the_plant_and_task():
     plant, task = rompla.make("cartpole-swingup")  # dt 20 ms, horizon 10 s, force ±10 N
     s = derive_settings(plant, task)
@@ -52,6 +72,21 @@ def test_derived_time_scale_and_noise_follow_the_plant_and_task():
     c = derive_settings(car, car_task)
     assert c.kipla.planner.hold_steps == 4 and c.phase2.learning_noise == pytest.approx(0.1)
     assert c.structure is None  # not an MJCF model: the plain model
+    arm = rompla.MujocoPlant(mujoco.MjModel.from_xml_string(two_link_mjcf(torque_limits=(6, 3))))
+    a = derive_settings(arm, replace(task, **_two_link_task()))
+    # a tenth of each motor's half-range, and the GA's generations per action dimension
+    assert a.phase2.learning_noise == pytest.approx((0.6, 0.3))
+    assert a.phase2.mpc.horizon_ga.max_generations == 2 * s.phase2.mpc.horizon_ga.max_generations
+    # two links in series: phase 1 executes with feedback; one link as the paper does
+    assert (a.kipla.execution, s.kipla.execution, c.kipla.execution) == (
+        "feedback",
+        "open_loop",
+        "open_loop",
+    )
+    assert [
+        hinges_in_series(p)
+        for p in (arm, plant, car, _plant(cart_double_pole_mjcf()), _plant(pendulum_mjcf()))
+    ] == [2, 1, 0, 2, 1]
 
 
 def test_budgets_scale_with_the_dimensions_and_the_horizon():

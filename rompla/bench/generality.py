@@ -35,6 +35,7 @@ __all__ = [
     "feasible",
     "format_row",
     "format_table",
+    "learn_drawn",
     "learn_one",
     "run",
     "summarise",
@@ -174,7 +175,22 @@ def why(result: LearnResult, eval_success: float | None) -> str:
 def learn_one(kind: str, draw_index: int, params: dict, episodes: int) -> dict:
     """Check, learn and evaluate one drawn system: its table row (``infeasible`` rows are
     replaced by the next draw)."""
-    plant, task, noise = system(kind, params)
+    return learn_drawn(*system(kind, params), kind=kind, draw_index=draw_index, params=params,
+                       episodes=episodes)  # fmt: skip
+
+
+def learn_drawn(
+    plant: MujocoPlant,
+    task: Task,
+    noise: float | tuple[float, ...],
+    *,
+    kind: str,
+    draw_index: int,
+    params: dict,
+    episodes: int,
+) -> dict:
+    """The row of a drawn system: infeasible, or learned with the defaults and evaluated
+    under ``noise`` (a force std, or one per actuator) over ``episodes``."""
     row = {"kind": kind, "draw": draw_index, "params": params, "infeasible": False}
     if not feasible(plant, task, seed=draw_index):
         return row | {"infeasible": True}
@@ -189,6 +205,7 @@ def learn_one(kind: str, draw_index: int, params: dict, episodes: int) -> dict:
         "phase2_episodes": result.summary["phase2_episodes"],
         "wall_s": time.perf_counter() - start,
         "noise": noise,
+        "model_rfs": result.summary["model_rfs"],
         "eval_success": None,
     }
     if result.controller is not None:
@@ -201,13 +218,16 @@ def learn_one(kind: str, draw_index: int, params: dict, episodes: int) -> dict:
             result.controller, make_plant, task, episodes=episodes, seconds=task.horizon, rng=1
         )
         row["eval_success"] = score["success_rate"]
+        row["act_ms"] = score["mean_act_ms"]
     return row | {"why": why(result, row["eval_success"])}
 
 
-def _draws(kind: str, seed: int) -> Iterator[dict]:
+def _draws(
+    kind: str, seed: int, kinds: tuple[str, ...], draw: Callable[[str, np.random.Generator], dict]
+) -> Iterator[dict]:
     """The endless, seeded draws of one kind (a stream of its own, so one kind's infeasible
     draws do not shift the other's)."""
-    rng = np.random.default_rng([seed, KINDS.index(kind)])
+    rng = np.random.default_rng([seed, kinds.index(kind)])
     while True:
         yield draw(kind, rng)
 
@@ -221,6 +241,9 @@ def run(
     rows_path: str | os.PathLike | None = None,
     on_row: Callable[[dict], None] | None = None,
     job: Callable[[str, int, dict, int], dict] = learn_one,
+    kinds: tuple[str, ...] = KINDS,
+    draw: Callable[[str, np.random.Generator], dict] = draw,
+    bench: str = "generality",
 ) -> dict:
     """Learn the first ``per_kind`` feasible systems of each kind drawn from ``seed``.
 
@@ -234,15 +257,17 @@ def run(
             the file of an interrupted one goes on where it stopped.
         on_row: called with each finished row (e.g. to print it).
         job: ``(kind, draw, params, episodes) -> row`` (default :func:`learn_one`).
+        kinds, draw, bench: the kinds of system, ``draw(kind, rng) -> params`` and the bench's
+            name (another family of drawn systems, e.g. :mod:`rompla.bench.systems`).
 
     Returns:
         The seed, the rows of the feasible systems, the count of infeasible draws per kind,
         the counts learned and robust, and the medians.
     """
-    header = {"bench": "generality", "seed": seed, "episodes": episodes}
+    header = {"bench": bench, "seed": seed, "episodes": episodes}
     rows_file = RowsFile(rows_path, header, key=lambda row: (row["kind"], row["draw"]))
     done = rows_file.done
-    streams = {kind: enumerate(_draws(kind, seed)) for kind in KINDS}
+    streams = {kind: enumerate(_draws(kind, seed, kinds, draw)) for kind in kinds}
     rows: dict[tuple[str, int], dict] = {}
 
     def accept(row: dict, *, record: bool) -> None:
@@ -272,10 +297,11 @@ def run(
         # an infeasible draw is replaced by the next one
         return next_draw(key[0]) if isinstance(row, dict) and row["infeasible"] else []
 
-    jobs = [j for kind in KINDS for _ in range(per_kind) for j in next_draw(kind)]
+    jobs = [j for kind in kinds for _ in range(per_kind) for j in next_draw(kind)]
     with or_local(executor) as executor:
         run_jobs(executor, jobs, on_done=finished, more=more)
-    return summarise(seed, [rows[k] for k in sorted(rows, key=lambda k: (KINDS.index(k[0]), k[1]))])
+    ordered = sorted(rows, key=lambda k: (kinds.index(k[0]), k[1]))
+    return summarise(seed, [rows[k] for k in ordered], kinds=kinds)
 
 
 def _error_row(kind: str, index: int, error: JobError) -> dict:
@@ -296,7 +322,7 @@ def _error_row(kind: str, index: int, error: JobError) -> dict:
     }
 
 
-def summarise(seed: int, rows: list[dict]) -> dict:
+def summarise(seed: int, rows: list[dict], *, kinds: tuple[str, ...] = KINDS) -> dict:
     """The bench's result from its rows (infeasible ones counted, not tabled)."""
     systems = [r for r in rows if not r["infeasible"]]
     good = [r for r in systems if r["solved"] and (r["eval_success"] or 0) >= ROBUST]
@@ -304,7 +330,7 @@ def summarise(seed: int, rows: list[dict]) -> dict:
         "seed": seed,
         "systems": len(systems),
         "infeasible_draws": {
-            k: sum(r["infeasible"] and r["kind"] == k for r in rows) for k in KINDS
+            k: sum(r["infeasible"] and r["kind"] == k for r in rows) for k in kinds
         },
         "learned": sum(r["solved"] for r in systems),
         "learned_and_robust": len(good),
@@ -316,26 +342,33 @@ def summarise(seed: int, rows: list[dict]) -> dict:
     }
 
 
-def format_row(r: dict) -> str:
-    """One system's table row."""
+def format_row(r: dict, *, model: bool = False) -> str:
+    """One system's table row; with ``model``, the model's receptive fields and the
+    controller's time per step too."""
     if r["infeasible"]:
         return f"| {r['kind']} draw {r['draw']} | infeasible: replaced by the next draw |"
     ev = "-" if r["eval_success"] is None else f"{100 * r['eval_success']:.0f} %"
+    sizes = ""
+    if model:
+        act = "-" if r.get("act_ms") is None else f"{r['act_ms']:.1f}"
+        sizes = f"| {r.get('model_rfs', '-')} | {act} "
     return (
         f"| {r['kind']} {r['draw']} | {'yes' if r['solved'] else 'NO'} | {r['phase1_s']:.1f} "
         f"| {r['phase2_s']:.1f} | {r['phase1_iterations']} | {r['phase2_episodes']} "
-        f"| {r['wall_s']:.0f} | {ev} | {r['why']} |"
+        f"| {r['wall_s']:.0f} | {ev} {sizes}| {r['why']} |"
     )
 
 
-def format_table(result: dict) -> str:
+def format_table(result: dict, *, model: bool = False) -> str:
+    """The bench's table (``model`` as in :func:`format_row`) and its totals."""
+    sizes = ("| RFs | ms per step ", "| --- | --- ") if model else ("", "")
     lines = [
         f"bench seed {result['seed']}; infeasible draws replaced: {result['infeasible_draws']}",
         "| system (draw) | solved | phase-1 s | phase-2 s | iterations | episodes | wall s "
-        "| eval | why not |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        f"| eval {sizes[0]}| why not |",
+        f"| --- | --- | --- | --- | --- | --- | --- | --- {sizes[1]}| --- |",
     ]
-    lines += [format_row(r) for r in result["rows"]]
+    lines += [format_row(r, model=model) for r in result["rows"]]
     m = result["median"]
     lines.append(
         f"learned {result['learned']}/{result['systems']}, learned and >= {100 * ROBUST:.0f} % in "

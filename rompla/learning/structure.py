@@ -25,7 +25,8 @@ Four facts are derived, each from what the MJCF says (:func:`derive_structure`):
    (``circular=False`` leaves the angles plain).
 
 Hinge angles are always inputs (gravity acts through them).  Plants that are not MJCF models
-get the plain model.
+get the plain model.  :func:`hinges_in_series` counts the links of the longest hinged chain:
+two or more in series (a double pendulum) make a system that amplifies small errors.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ from rompla.learning.model import ModelStructure
 from rompla.plants.mujoco_plant import MujocoPlant
 from rompla.tasks.task import Task
 
-__all__ = ["NEGLIGIBLE_FORCE", "derive_structure"]
+__all__ = ["NEGLIGIBLE_FORCE", "derive_structure", "hinges_in_series"]
 
 # Friction below this fraction of the actuators' force is taken as none (fact 3).
 NEGLIGIBLE_FORCE = 1e-3
@@ -83,6 +84,21 @@ def derive_structure(plant: object, task: Task, *, circular: bool = True) -> Mod
     return ModelStructure(
         inputs=None if not dropped else inputs, kinematic=kinematic, circular=angles
     )
+
+
+def hinges_in_series(plant: object) -> int:
+    """The most hinge joints on one path from the world to a body of an MJCF plant (0 for a
+    plant that is not MJCF): 1 for a pendulum or a cart-pole, 2 for a double pendulum."""
+    if not isinstance(plant, MujocoPlant):
+        return 0
+    m = plant.model
+    hinges = np.zeros(m.nbody, int)
+    for body in range(1, m.nbody):  # parents come before their children
+        own = m.jnt_type[m.body_jntadr[body] : m.body_jntadr[body] + m.body_jntnum[body]]
+        hinges[body] = hinges[m.body_parentid[body]] + int(
+            np.sum(own == mujoco.mjtJoint.mjJNT_HINGE)
+        )
+    return int(hinges.max(initial=0))
 
 
 def _actuators_on(m: mujoco.MjModel, joint: int) -> np.ndarray:

@@ -118,8 +118,8 @@ class Phase2Config:
             controller plans with its own model; they must pass too.  Where the data pin
             the dynamics down the siblings agree with the model; off the data they differ,
             and a controller that holds only in its own model's guess fails in them.
-        learning_noise: force-disturbance std during learning episodes (the plant's units);
-            0 learns in the nominal system.
+        learning_noise: force-disturbance std during learning episodes (the plant's units), a
+            scalar or one value per actuator; 0 learns in the nominal system.
         replay_passes: extra passes of the model over all its transitions (phase 2's, and
             the learner's ``learned``) after each episode (LWPR's local regressions converge
             over several passes).
@@ -146,7 +146,7 @@ class Phase2Config:
     imagined_success: float = 0.95
     imagined_errors: bool = False
     imagined_siblings: bool = False
-    learning_noise: float = 0.0
+    learning_noise: float | tuple[float, ...] = 0.0
     replay_passes: int = 0
     smoothing_order: int | None = None
     max_goal_lag: float | None = None
@@ -160,7 +160,8 @@ class Phase2Config:
             raise ValueError(
                 f"stable_after_failure must be >= 1 or None, got {self.stable_after_failure}"
             )
-        if not self.episode_seconds > 0 or not self.mse_rtol > 0 or self.learning_noise < 0:
+        noisy = np.asarray(self.learning_noise, dtype=float)
+        if not self.episode_seconds > 0 or not self.mse_rtol > 0 or np.any(noisy < 0):
             raise ValueError("need episode_seconds > 0, mse_rtol > 0 and learning_noise >= 0")
         if self.mse_atol < 0:
             raise ValueError(f"mse_atol must be >= 0, got {self.mse_atol}")
@@ -254,7 +255,7 @@ class ClosedLoopLearner:
     ) -> None:
         self.plant, self.task, self.controller = plant, task, controller
         self.config = config or Phase2Config()
-        if self.config.learning_noise > 0 and not hasattr(plant, "set_noise"):
+        if np.any(np.asarray(self.config.learning_noise) > 0) and not hasattr(plant, "set_noise"):
             raise ValueError(
                 "Phase2Config.learning_noise > 0 needs a plant with set_noise(ProcessNoise) "
                 f"(as rompla's plants have); {type(plant).__name__} has none: use 0"
@@ -694,7 +695,7 @@ def _library_of(arrays: dict[str, np.ndarray]) -> list[Reference]:
 
 
 @contextmanager
-def _learning_noise(plant: Plant, force_std: float) -> Iterator[None]:
+def _learning_noise(plant: Plant, force_std: float | tuple[float, ...]) -> Iterator[None]:
     """The plant under the learning noise for one episode, its own noise restored afterwards.
 
     Noise is optional in the plant interface: a plant without ``set_noise`` runs as it is

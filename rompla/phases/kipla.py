@@ -1,8 +1,11 @@
-"""KiPLA, phase 1 of RoMPLA: plan with the learned model, execute open loop, learn, repeat.
+"""KiPLA, phase 1 of RoMPLA: plan with the learned model, execute the plan, learn, repeat.
 
 Each iteration plans from the task's start with the current (at first untrained) forward model,
-executes the plan open loop on the plant until it ends or the plant leaves its valid region, adds
-every valid transition to the model and records what happened.  Learning is finished when the
+executes the plan on the plant until it ends or the plant leaves its valid region, adds every
+valid transition to the model and records what happened.  The paper executes the plan's actions
+open loop; :attr:`KiPLAConfig.execution` ``"feedback"`` adds a time-varying LQR around the plan
+from the same model's linearisation, so that a system which amplifies small errors (a double
+pendulum) can still follow a plan its model got nearly right.  Learning is finished when the
 plan reaches the goal in the model, the execution ends in the goal region too, and the executed
 trajectory matches the planned one.  Exploration is not explicit: it is what executing an
 immature model's plans does (paper, section V-A).
@@ -10,9 +13,9 @@ immature model's plans does (paper, section V-A).
 An execution that matches its plan but ends just outside the goal region (the plan ends on the
 region's edge, and a matched execution may be off by the match tolerance) can be *finished*
 (:attr:`KiPLAConfig.finishes`): the model, taught the run, plans again from where the plant
-stands, and the plant goes on from there open loop.  Plan and execution are then the two joined:
-one continuous run from the start, executed open loop as planned, which must match and reach
-the goal as any other.  A whole iteration from the start would cost the swing-up again.
+stands, and the plant goes on from there.  Plan and execution are then the two joined:
+one continuous run from the start, executed as planned, which must match and reach the goal as
+any other.  A whole iteration from the start would cost the swing-up again.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rompla.control.tracking import PlanTracker, TrackingConfig
 from rompla.learning.data import TransitionBuffer, learn_from_run
 from rompla.learning.model import ForwardModel, LWPRModel, fast_predictions, model_size
 from rompla.persistence import load_checkpoint, save_checkpoint
@@ -40,11 +44,13 @@ __all__ = [
     "KiPLAConfig",
     "TransitionBuffer",
     "execute_open_loop",
+    "execute_tracked",
     "learn_from_run",
 ]
 
 
 PLAN_SELECTIONS = ("shortest", "confident")
+EXECUTIONS = ("open_loop", "feedback")
 
 
 @dataclass(frozen=True)
@@ -71,6 +77,11 @@ class KiPLAConfig:
         finishes: plans from where a matched execution ended outside the goal region, each
             executed on from there, tried before the next iteration (0: the paper's loop; see
             the module docstring).
+        execution: how a plan is executed: ``"open_loop"``, its actions as planned (the
+            paper's); or ``"feedback"``, with a time-varying LQR around it from the model's
+            linearisation (:class:`~rompla.control.tracking.PlanTracker`), which keeps a
+            system that amplifies small errors near its plan.
+        tracking: the feedback's options.
         planner: Blind-RRT options.
     """
 
@@ -81,6 +92,8 @@ class KiPLAConfig:
     plans_per_iteration: int = 1
     plan_selection: str = "shortest"
     finishes: int = 0
+    execution: str = "open_loop"
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
     planner: BlindRRTConfig = field(default_factory=BlindRRTConfig)
 
     def __post_init__(self) -> None:
@@ -98,6 +111,8 @@ class KiPLAConfig:
             raise ValueError(
                 f"plan_selection must be one of {PLAN_SELECTIONS}, got {self.plan_selection!r}"
             )
+        if self.execution not in EXECUTIONS:
+            raise ValueError(f"execution must be one of {EXECUTIONS}, got {self.execution!r}")
         if not 0 < self.plan_goal_scale <= 1:
             raise ValueError(f"plan_goal_scale must be in (0, 1], got {self.plan_goal_scale}")
 
@@ -124,14 +139,37 @@ def execute_open_loop(
 
     With ``reset=False`` the plant goes on from where it stands, ``start`` being the state it
     last reported."""
+    actions = np.asarray(actions)
+    return _execute(plant, start, len(actions), lambda t, _: actions[t], reset=reset)
+
+
+def execute_tracked(
+    plant: Plant, start: np.ndarray, tracker: PlanTracker, *, reset: bool = True
+) -> Execution:
+    """Run ``tracker``'s feedback around its plan from ``start``, ending as
+    :func:`execute_open_loop` does; the execution holds the actions applied."""
+    return _execute(plant, start, len(tracker), tracker.action, reset=reset)
+
+
+def _execute(
+    plant: Plant,
+    start: np.ndarray,
+    steps: int,
+    policy: Callable[[int, np.ndarray], np.ndarray],
+    *,
+    reset: bool,
+) -> Execution:
     states = [plant.reset(start) if reset else np.asarray(start, dtype=float)]
+    actions: list[np.ndarray] = []
     valid = True
-    for action in actions:
-        state, valid = plant.step(action)
+    for t in range(steps):
+        actions.append(np.asarray(policy(t, states[-1]), dtype=float))
+        state, valid = plant.step(actions[-1])
         states.append(state)
         if not valid or getattr(plant, "ended", False):
             break
-    return Execution(np.array(states), np.asarray(actions)[: len(states) - 1], valid)
+    actions_array = np.array(actions).reshape(len(actions), plant.action_dim)
+    return Execution(np.array(states), actions_array, valid)
 
 
 @dataclass
@@ -227,8 +265,10 @@ class KiPLA:
         explored = plan.actions.shape[0] == 0
         # An untrained model predicts no motion, so its tree never leaves the start: then the
         # run is random pushes held like the planner's, which is what teaches the model first.
-        actions = self._random_actions() if explored else plan.actions
-        execution = execute_open_loop(self.plant, self.task.start, actions)
+        if explored:
+            execution = execute_open_loop(self.plant, self.task.start, self._random_actions())
+        else:
+            execution = self._execute(plan, self.task.start)
 
         start_learn = time.perf_counter()
         self._learn(execution)
@@ -240,7 +280,7 @@ class KiPLA:
             planning_s += time.perf_counter() - start_plan
             if not more.reached_goal:
                 break
-            rest = execute_open_loop(self.plant, execution.states[-1], more.actions, reset=False)
+            rest = self._execute(more, execution.states[-1], reset=False)
             start_learn = time.perf_counter()
             self._learn(rest)
             learning_s += time.perf_counter() - start_learn
@@ -269,6 +309,20 @@ class KiPLA:
         start = self.task.start if start is None else start
         plans = [planner.plan(start) for _ in range(self.config.plans_per_iteration)]
         return min(plans, key=self._plan_rank)
+
+    def _execute(self, plan: PlanResult, start: np.ndarray, *, reset: bool = True) -> Execution:
+        if self.config.execution == "open_loop":
+            return execute_open_loop(self.plant, start, plan.actions, reset=reset)
+        tracker = PlanTracker(
+            fast_predictions(self.model),
+            plan.states,
+            plan.actions,
+            weights=self.task.weights,
+            action_low=self.plant.action_low,
+            action_high=self.plant.action_high,
+            config=self.config.tracking,
+        )
+        return execute_tracked(self.plant, start, tracker, reset=reset)
 
     def _finishable(self, plan: PlanResult, execution: Execution) -> bool:
         """Whether ``execution`` matched ``plan`` to the goal but ended outside the region,

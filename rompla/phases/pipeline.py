@@ -164,12 +164,14 @@ def save_last_plan(path: Path, kipla: KiPLA) -> None:
         executed_actions=execution.actions,
         dt=kipla.plant.dt,
         state_names=np.array(kipla.task.state_names),
+        action_names=np.array(kipla.plant.action_names),
         periodic=kipla.task.periodic,
     )
 
 
 def log_execution(logger: Logger, plant: Plant, states: np.ndarray, actions: np.ndarray) -> None:
-    """A run's state and action series (Fig. 12) and, for a cart-pole, its animation (Fig. 13)."""
+    """A run's state and action series (Fig. 12) and, for a MuJoCo plant, its animation
+    (Fig. 13)."""
     times = np.arange(len(states)) * plant.dt
     logger.log_run(
         "plant",
@@ -179,20 +181,8 @@ def log_execution(logger: Logger, plant: Plant, states: np.ndarray, actions: np.
         state_names=plant.state_names,
         action_names=plant.action_names,
     )
-    names = plant.state_names
-    if "theta" in names and "x" in names and hasattr(plant, "model"):
-        from rompla.plants.cartpole import CartPoleParams
-
-        params = CartPoleParams.from_model(plant.model)
-        x = names.index("x")
-        logger.log_cartpole(
-            "plant/animation",
-            times,
-            states[:, x],
-            states[:, names.index("theta")],
-            rail=float(plant.state_high[x]),
-            pole_length=2 * params.half_length,
-        )
+    if hasattr(plant, "scene"):
+        logger.log_scene("plant/animation", times, plant.scene(states))
 
 
 def _progress(total: int, desc: str):

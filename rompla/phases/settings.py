@@ -8,13 +8,15 @@ Its rules, each in a sentence (the findings behind them are in ``docs/design-not
   at least one control period;
 - a phase-1 execution that matched its plan but ended just outside the goal goes on by a plan
   from where it ended (two at most); phase 1 executes the shortest of five plans;
-- GAL-MPC runs three generations of its GA per control step;
+- phase 1 executes its plans open loop, with feedback around them where two or more hinged
+  links are in series (:func:`~rompla.learning.structure.hinges_in_series`);
+- GAL-MPC runs three generations of its GA per control step and per action dimension;
 - a phase-2 episode ends once its outcome is decided (the hold broke, or it passed);
 - angles enter the model as their sine and cosine where the MJCF says only the rotation acts;
 - phase 2 stops after a real success (three in a row once an episode failed) that twenty noisy
   episodes in the learned model, its local bias added, and twenty in sibling models confirm;
 - phase 2's model makes ten passes over all its transitions after each episode, and learns under
-  a force disturbance of a tenth of the largest action half-range;
+  a force disturbance of a tenth of each actuator's half-range;
 - budgets scale with the problem: planner nodes with the held actions a horizon spans, KiPLA
   iterations and phase-2 episodes with the model's input dimension;
 - a controller reset away from its references regulates when the model says it can, else
@@ -37,8 +39,9 @@ import numpy as np
 
 from rompla.control.galmpc import GALMPCConfig
 from rompla.control.replanning import ReplanConfig
+from rompla.control.tracking import TrackingConfig
 from rompla.learning.model import ModelStructure
-from rompla.learning.structure import derive_structure
+from rompla.learning.structure import derive_structure, hinges_in_series
 from rompla.phases.closed_loop import Phase2Config
 from rompla.phases.kipla import KiPLAConfig
 from rompla.planning.blind_rrt import BlindRRTConfig
@@ -103,6 +106,8 @@ class Settings:
         _check_fields(KiPLAConfig, kipla, "settings.kipla")
         if "planner" in kipla:
             kipla["planner"] = _build(BlindRRTConfig, kipla["planner"], "settings.kipla.planner")
+        if "tracking" in kipla:
+            kipla["tracking"] = _build(TrackingConfig, kipla["tracking"], "settings.kipla.tracking")
         phase2 = dict(data.get("phase2", {}))
         _check_fields(Phase2Config, phase2, "settings.phase2")
         if "mpc" in phase2:
@@ -129,7 +134,9 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
     steps = max(1, round(HOLD_FRACTION_OF_HORIZON * task.horizon / plant.dt))
     holds_per_horizon = max(1, round(task.horizon / (steps * plant.dt)))
     inputs = plant.state_dim + plant.action_dim
-    action_half_range = float(np.max(np.asarray(plant.action_high) - plant.action_low) / 2)
+    # A tenth of each actuator's half-range (one number where they are all alike).
+    noise = NOISE_FRACTION_OF_ACTION * (np.asarray(plant.action_high) - plant.action_low) / 2
+    learning_noise = float(noise[0]) if np.all(noise == noise[0]) else tuple(noise.tolist())
     # Goal-biased selection aims at a random point of the goal box, not its centre, and 16
     # expansions share each model call (see `rompla bench planner`).
     planner = BlindRRTConfig(
@@ -152,6 +159,10 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             plans_per_iteration=5,
             plan_selection="shortest",
             finishes=FINISHES,
+            # A chain of links amplifies a nearly right model's small errors until no open-loop
+            # execution matches; on one link, feedback ended phase 1 sooner with too little
+            # data for phase 2 (docs/design-notes.md).
+            execution="feedback" if hinges_in_series(plant) >= 2 else "open_loop",
             planner=planner,
         ),
         structure=derive_structure(plant, task),
@@ -173,21 +184,23 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             # differ by noise.
             mse_atol=(MATCH_TOLERANCE / 2) ** 2,
             # Noise is an optional capability of a plant: one without it learns without.
-            learning_noise=NOISE_FRACTION_OF_ACTION * action_half_range
-            if hasattr(plant, "set_noise")
-            else 0.0,
+            learning_noise=learning_noise if hasattr(plant, "set_noise") else 0.0,
             # Ten passes over all the model's transitions (phase 1's too: ClosedLoopLearner's
             # ``learned``) after each episode: LWPR's incremental regressions converge slowly
             # along an input that varies little in its receptive field, as the pole's angle
             # does while it balances.  Passes cost computation, not interaction.
             replay_passes=PHASE2_REPLAY_PASSES,
             # Three generations of the GA per control step: with one, swing-ups at short
-            # control periods missed the pole at the top.
+            # control periods missed the pole at the top.  The genes are blocks times actions,
+            # and a two-motor arm held its pose only with twice the generations.
             mpc=GALMPCConfig(
                 mode="horizon",
                 K=0.0,
                 block_steps=steps,
-                horizon_ga=replace(GALMPCConfig().horizon_ga, max_generations=GA_GENERATIONS),
+                horizon_ga=replace(
+                    GALMPCConfig().horizon_ga,
+                    max_generations=GA_GENERATIONS * plant.action_dim,
+                ),
             ),
             # A start fits a reference as closely as an execution must match its plan in
             # phase 1; tracking diverged at three match tolerances off its reference point.

@@ -25,21 +25,31 @@ class ProcessNoise:
     Attributes:
         force_std: standard deviation of a Gaussian disturbance added, every control period, to
             the generalised force of each actuated degree of freedom, in the actuator's force
-            units (N for the cart-pole).  It is not limited by the actuator range: it is the
-            environment pushing, not the controller.
+            units (N for the cart-pole): a scalar, or one value per actuator.  It is not
+            limited by the actuator range: it is the environment pushing, not the controller.
         state_std: standard deviation of Gaussian noise added to the state after each control
             period (a scalar or one value per state dimension), in state units.
     """
 
-    force_std: float = 0.0
+    force_std: float | tuple[float, ...] = 0.0
     state_std: float | tuple[float, ...] = 0.0
 
     def __post_init__(self) -> None:
-        if not np.isfinite(self.force_std) or self.force_std < 0:
-            raise ValueError(f"force_std must be a finite number >= 0, got {self.force_std!r}")
-        std = np.atleast_1d(np.asarray(self.state_std, dtype=float))
-        if not np.all(np.isfinite(std)) or np.any(std < 0):
-            raise ValueError(f"state_std must be finite and >= 0, got {self.state_std!r}")
+        for name in ("force_std", "state_std"):
+            value = getattr(self, name)
+            std = np.asarray(value, dtype=float)
+            if std.ndim > 1 or not np.all(np.isfinite(std)) or np.any(std < 0):
+                raise ValueError(
+                    f"{name} must be finite and >= 0, a scalar or one value per dimension; "
+                    f"got {value!r}"
+                )
+            if std.ndim == 1:  # hashable, as a frozen dataclass's fields should be
+                object.__setattr__(self, name, tuple(float(v) for v in std))
+
+    @property
+    def forced(self) -> bool:
+        """Whether any actuator is disturbed."""
+        return bool(np.any(np.asarray(self.force_std) > 0))
 
 
 @runtime_checkable
@@ -179,8 +189,8 @@ class PlantBase:
     def set_noise(self, noise: ProcessNoise | None) -> None:
         """Change the process noise (None: none); the generator is kept."""
         self.noise = noise if noise is not None else ProcessNoise()
-        std = np.broadcast_to(np.asarray(self.noise.state_std, dtype=float), (self.state_dim,))
-        self._state_std = std.copy()
+        self._state_std = _per_dimension(self.noise.state_std, self.state_dim, "state_std")
+        self._force_std = _per_dimension(self.noise.force_std, self.action_dim, "force_std")
 
     @property
     def state_dim(self) -> int:
@@ -293,9 +303,7 @@ class PlantBase:
                 f"step takes one action of shape ({self.action_dim},), got {action.shape}"
             )
         disturbance = (
-            self._rng.normal(0.0, self.noise.force_std, self.action_dim)
-            if self.noise.force_std > 0
-            else None
+            self._rng.normal(0.0, self._force_std, self.action_dim) if self.noise.forced else None
         )
         alive = self._alive()
         self._advance(self.clip_actions(action), disturbance)
@@ -377,3 +385,11 @@ class PlantBase:
     def _alive(self) -> bool:
         """False once the system has ended the run by itself (an environment's termination)."""
         return True
+
+
+def _per_dimension(std: float | tuple[float, ...], n: int, what: str) -> np.ndarray:
+    """A noise level as one value per dimension (n,); ValueError for one of another length."""
+    std = np.asarray(std, dtype=float)
+    if std.ndim == 1 and std.size != n:
+        raise ValueError(f"{what} has {std.size} values for {n} dimensions")
+    return np.broadcast_to(std, (n,)).copy()

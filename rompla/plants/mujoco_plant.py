@@ -16,7 +16,7 @@ from mujoco import rollout as mj_rollout
 
 from rompla.plants.base import PlantBase, ProcessNoise
 
-__all__ = ["MujocoPlant", "StateVariable", "model_path"]
+__all__ = ["MujocoPlant", "Scene", "StateVariable", "model_path"]
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,34 @@ class StateVariable:
             raise ValueError(f"StateVariable.kind must be 'pos' or 'vel', got {self.kind!r}")
 
 
+@dataclass(frozen=True)
+class Scene:
+    """Where a MuJoCo model's geoms are over a run, for drawing it.
+
+    Attributes:
+        names: (G,) the geoms' names (``geom<i>`` for an unnamed one).
+        kinds: (G,) ``"capsule"``, ``"cylinder"``, ``"box"``, ``"sphere"`` or ``"ellipsoid"``.
+        sizes: (G, 3) MuJoCo's geom sizes (radius and half-length; half-sizes; radii).
+        rgba: (G, 4) the geoms' colours, 0-1.
+        positions: (T, G, 3) world positions of the geoms' centres.
+        rotations: (T, G, 3, 3) world orientations.
+    """
+
+    names: tuple[str, ...]
+    kinds: tuple[str, ...]
+    sizes: np.ndarray
+    rgba: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+
+
+_DRAWN = {
+    int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule",
+    int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder",
+    int(mujoco.mjtGeom.mjGEOM_BOX): "box",
+    int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
+    int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid",
+}
 _HINGE, _SLIDE = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
 _SCALAR_JOINTS = (_HINGE, _SLIDE)
 _JOINT_TRANSMISSIONS = (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPARENT))
@@ -183,7 +211,7 @@ class MujocoPlant(PlantBase):
 
     def set_noise(self, noise: ProcessNoise | None) -> None:
         super().set_noise(noise)
-        if self.noise.force_std > 0 and self._actuated_dofs is None:
+        if self.noise.forced and self._actuated_dofs is None:
             self._actuated_dofs = self._actuated_dof_moments()
 
     def _actuated_dof_moments(self) -> np.ndarray:
@@ -220,6 +248,31 @@ class MujocoPlant(PlantBase):
         self.data.qvel[self._address[~self._is_pos]] = state[~self._is_pos]
         self.data.qacc_warmstart[:] = 0.0
         mujoco.mj_forward(self.model, self.data)
+
+    def scene(self, states: np.ndarray) -> Scene:
+        """The model's drawable geoms posed at each of ``states`` (T, nx) by MuJoCo's
+        kinematics (joints outside the state at their reference positions)."""
+        states = self.check_states(states, what="states").reshape(-1, self.state_dim)
+        m = self.model
+        data = mujoco.MjData(m)
+        geoms = [g for g in range(m.ngeom) if int(m.geom_type[g]) in _DRAWN]
+        positions = np.empty((len(states), len(geoms), 3))
+        rotations = np.empty((len(states), len(geoms), 3, 3))
+        for t, state in enumerate(states):
+            data.qpos[self._address[self._is_pos]] = state[self._is_pos]
+            mujoco.mj_kinematics(m, data)
+            positions[t] = data.geom_xpos[geoms]
+            rotations[t] = data.geom_xmat[geoms].reshape(-1, 3, 3)
+        return Scene(
+            names=tuple(
+                mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}" for g in geoms
+            ),
+            kinds=tuple(_DRAWN[int(m.geom_type[g])] for g in geoms),
+            sizes=m.geom_size[geoms].copy(),
+            rgba=m.geom_rgba[geoms].copy(),
+            positions=positions,
+            rotations=rotations,
+        )
 
     def _advance(self, action: np.ndarray, disturbance: np.ndarray | None) -> None:
         self.data.ctrl[:] = action

@@ -25,17 +25,9 @@ class Logger(Protocol):
     ) -> None:
         """A state/action time series: times (T+1,), states (T+1, nx), actions (T, nu)."""
 
-    def log_cartpole(
-        self,
-        path: str,
-        times: np.ndarray,
-        x: np.ndarray,
-        theta: np.ndarray,
-        *,
-        rail: float,
-        pole_length: float,
-    ) -> None:
-        """A 2-D animation of the cart-pole: cart positions and pole angles over ``times``."""
+    def log_scene(self, path: str, times: np.ndarray, scene: object) -> None:
+        """An animation of the plant: its geoms posed at each of ``times`` (T,), a
+        :class:`~rompla.plants.mujoco_plant.Scene` of T frames."""
 
     def log_kipla_iteration(
         self, record: object, plan: object, execution: object, *, task: object, dt: float
@@ -69,7 +61,7 @@ class NullLogger:
     def log_run(self, *args: object, **kwargs: object) -> None:
         pass
 
-    def log_cartpole(self, *args: object, **kwargs: object) -> None:
+    def log_scene(self, *args: object, **kwargs: object) -> None:
         pass
 
     def log_kipla_iteration(self, *args: object, **kwargs: object) -> None:

@@ -116,7 +116,11 @@ def _states(plt, data: dict, out: Path) -> Path:
         axes[k].set_ylabel(name)
     axes[0].legend(loc="best")
     actions = data["executed_actions"]
-    axes[-1].step(dt * np.arange(len(actions)), actions, where="post", color="k")
+    # a file written before the actions were named has their count only
+    action_names = data.get("action_names", [f"u{i}" for i in range(actions.shape[1])])
+    for column, name in zip(actions.T, action_names, strict=True):
+        axes[-1].step(dt * np.arange(len(column)), column, where="post", label=str(name))
+    axes[-1].legend(loc="best")
     axes[-1].set_ylabel("action")
     axes[-1].set_xlabel("time (s)")
     path = out / "states.png"

@@ -9,6 +9,7 @@ from types import TracebackType
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+from scipy.spatial.transform import Rotation
 
 from rompla.phases.evidence import success_interval
 from rompla.viz.logger import split_at_wraps
@@ -97,33 +98,38 @@ class RerunLogger:
             columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)),
         )
 
-    def log_cartpole(
-        self,
-        path: str,
-        times: np.ndarray,
-        x: np.ndarray,
-        theta: np.ndarray,
-        *,
-        rail: float,
-        pole_length: float,
-    ) -> None:
-        """The cart (a box), the pole (a line) and the rail, one frame per time.
-
-        Rerun's 2-D y axis points down, so heights are negated to show the pole upright.
-        """
-        self.rec.log(
-            f"{path}/rail",
-            rr.LineStrips2D([[[-rail, 0.0], [rail, 0.0]]], colors=[[150, 150, 150]]),
-            static=True,
-        )
-        for t, xc, th in zip(times, x, theta):
+    def log_scene(self, path: str, times: np.ndarray, scene: object) -> None:
+        """The model's geoms (a :class:`~rompla.plants.mujoco_plant.Scene`), one frame per time:
+        capsules and cylinders as thick segments, boxes, spheres and ellipsoids as solids."""
+        kinds = np.array(scene.kinds)
+        colors = np.round(255 * scene.rgba).astype(np.uint8)
+        rod = np.isin(kinds, ("capsule", "cylinder"))
+        box, round_ = kinds == "box", np.isin(kinds, ("sphere", "ellipsoid"))
+        half_sizes = np.where((kinds == "sphere")[:, None], scene.sizes[:, :1], scene.sizes)
+        for t, position, rotation in zip(times, scene.positions, scene.rotations):
             self.rec.set_time(_TIME, duration=float(t))
-            tip = [xc + pole_length * np.sin(th), -pole_length * np.cos(th)]
-            self.rec.log(f"{path}/cart", rr.Boxes2D(centers=[[xc, 0.0]], half_sizes=[[0.2, 0.1]]))
-            self.rec.log(
-                f"{path}/pole",
-                rr.LineStrips2D([[[xc, 0.0], tip]], radii=0.02, colors=[[80, 160, 230]]),
-            )
+            if rod.any():
+                axis = rotation[rod, :, 2] * scene.sizes[rod, 1:2]
+                ends = np.stack([position[rod] - axis, position[rod] + axis], axis=1)
+                self.rec.log(
+                    f"{path}/rods",
+                    rr.LineStrips3D(ends, radii=scene.sizes[rod, 0], colors=colors[rod]),
+                )
+            for mask, name, archetype in (
+                (box, "boxes", rr.Boxes3D),
+                (round_, "round", rr.Ellipsoids3D),
+            ):
+                if mask.any():
+                    self.rec.log(
+                        f"{path}/{name}",
+                        archetype(
+                            centers=position[mask],
+                            half_sizes=half_sizes[mask],
+                            quaternions=[_quaternion(r) for r in rotation[mask]],
+                            colors=colors[mask],
+                            fill_mode="solid",
+                        ),
+                    )
 
     # -- phase 1 ------------------------------------------------------------------------------
     def _pairs(self, names: Sequence[str]) -> list[tuple[int, int]]:
@@ -151,7 +157,7 @@ class RerunLogger:
                     rrb.Vertical(
                         rrb.TimeSeriesView(origin="plant/state", name="state (Fig. 12)"),
                         rrb.TimeSeriesView(origin="plant/action", name="action"),
-                        rrb.Spatial2DView(origin="plant/animation", name="cart-pole (Fig. 13)"),
+                        rrb.Spatial3DView(origin="plant/animation", name="the plant (Fig. 13)"),
                     ),
                 )
             )
@@ -274,3 +280,9 @@ class RerunLogger:
         """Flush everything to the file or viewer."""
         self.rec.flush()
         self.rec.disconnect()
+
+
+def _quaternion(rotation: np.ndarray) -> rr.Quaternion:
+    """A rotation matrix as Rerun's quaternion (x, y, z, w)."""
+    w, x, y, z = Rotation.from_matrix(rotation).as_quat(scalar_first=True)
+    return rr.Quaternion(xyzw=[x, y, z, w])
