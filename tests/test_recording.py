@@ -165,3 +165,23 @@ def test_null_logger_accepts_everything_and_writes_nothing(tmp_path, monkeypatch
         assert getattr(logger, name)(*args, **kwargs) is None, name
     assert list(tmp_path.iterdir()) == []
     assert capfd.readouterr() == ("", "")
+
+
+def test_an_mjcf_models_animation_is_recorded_frame_by_frame(tmp_path):
+    """Any MJCF model: a frame per time, rods (capsules) and boxes, posed as MuJoCo poses them."""
+    import mujoco
+
+    from rompla.plants.builder import cart_double_pole_mjcf
+    from rompla.plants.mujoco_plant import MujocoPlant
+
+    plant = MujocoPlant(mujoco.MjModel.from_xml_string(cart_double_pole_mjcf()))
+    states, _ = plant.rollout(np.array([0, 0.3, 0, 0, 0, 0]), np.full((7, 1), 5.0))
+    scene = plant.scene(states[0])
+    assert scene.kinds.count("capsule") == 3 and scene.kinds.count("box") == 1  # rail, poles; cart
+    rrd = tmp_path / "scene.rrd"
+    with RerunLogger(save_path=rrd) as logger:
+        logger.log_scene("plant/animation", plant.dt * np.arange(len(states[0])), scene)
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(rrd).stream().to_chunks():
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    assert rows["/plant/animation/rods"] == rows["/plant/animation/boxes"] == 8
