@@ -363,25 +363,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 max_iterations=args.max_iterations,
                 executor=executor,
             )
-    elif args.what == "generality":
-        from rompla.bench import generality as bench
+    elif args.what in ("generality", "systems"):
+        from rompla.bench import generality, systems
 
+        bench = generality if args.what == "generality" else systems
+        # the seed and the count the command leaves out are the bench's own defaults
+        given = {"seed": args.bench_seed, "per_kind": args.per_kind}
         with _executor(args) as executor:
             result = bench.run(
-                seed=args.bench_seed if args.bench_seed is not None else 2026,
-                per_kind=args.per_kind if args.per_kind is not None else 10,
-                episodes=args.episodes if args.episodes is not None else 50,
-                executor=executor,
-                rows_path=args.rows,
-                on_row=lambda row: print(bench.format_row(row), file=sys.stderr, flush=True),
-            )
-    elif args.what == "systems":
-        from rompla.bench import systems as bench
-
-        with _executor(args) as executor:
-            result = bench.run(
-                seed=args.bench_seed if args.bench_seed is not None else 2027,
-                per_kind=args.per_kind if args.per_kind is not None else 5,
+                **{k: v for k, v in given.items() if v is not None},
                 episodes=args.episodes if args.episodes is not None else 50,
                 executor=executor,
                 rows_path=args.rows,

@@ -32,6 +32,7 @@ from rompla.tasks.task import Task
 
 __all__ = [
     "draw",
+    "fall_speed",
     "feasible",
     "format_row",
     "format_table",
@@ -72,7 +73,7 @@ def draw(kind: str, rng: np.random.Generator) -> dict:
     }
 
 
-def _speed(length: float) -> float:
+def fall_speed(length: float) -> float:
     """Twice a uniform rod's angular speed after falling from upright to hanging."""
     return 2.0 * np.sqrt(3.0 * GRAVITY / length)
 
@@ -86,7 +87,7 @@ def system(kind: str, params: dict) -> tuple[MujocoPlant, Task, float]:
         state = ("hinge", "hinge_dot", "slider_dot", "slider")
         plant = MujocoPlant(mujoco.MjModel.from_xml_string(text))
         rail = p["rail"]
-        high = np.array([np.pi, _speed(p["pole_length"]), 5.0, rail])
+        high = np.array([np.pi, fall_speed(p["pole_length"]), 5.0, rail])
         values = {"start": [-np.pi, 0.0, 0.0, fraction * rail], "goal": np.zeros(4)}
         tolerance = [0.2, 1.0, 0.5, 0.3]
         limit = p["force_limit"]
@@ -94,7 +95,7 @@ def system(kind: str, params: dict) -> tuple[MujocoPlant, Task, float]:
         text = pendulum_mjcf(gravity=GRAVITY, **params)
         state = ("hinge", "hinge_dot")
         plant = MujocoPlant(mujoco.MjModel.from_xml_string(text))
-        high = np.array([np.pi, _speed(params["length"])])
+        high = np.array([np.pi, fall_speed(params["length"])])
         values = {"start": [np.pi, 0.0], "goal": np.zeros(2)}
         tolerance = [0.2, 1.0]
         limit = params["torque_limit"]
@@ -175,8 +176,9 @@ def why(result: LearnResult, eval_success: float | None) -> str:
 def learn_one(kind: str, draw_index: int, params: dict, episodes: int) -> dict:
     """Check, learn and evaluate one drawn system: its table row (``infeasible`` rows are
     replaced by the next draw)."""
-    return learn_drawn(*system(kind, params), kind=kind, draw_index=draw_index, params=params,
-                       episodes=episodes)  # fmt: skip
+    return learn_drawn(
+        *system(kind, params), kind=kind, draw_index=draw_index, params=params, episodes=episodes
+    )
 
 
 def learn_drawn(

@@ -18,15 +18,24 @@ import mujoco
 import numpy as np
 
 from rompla.bench import generality
+from rompla.bench.generality import GRAVITY, HORIZON, fall_speed
 from rompla.plants.builder import cart_double_pole_mjcf, two_link_mjcf
 from rompla.plants.mujoco_plant import MujocoPlant
 from rompla.sweeps.executor import Executor
 from rompla.tasks.task import Task
 
-__all__ = ["KINDS", "draw", "format_row", "format_table", "learn_one", "run", "system"]
+__all__ = [
+    "GRAVITY",
+    "HORIZON",
+    "KINDS",
+    "draw",
+    "format_row",
+    "format_table",
+    "learn_one",
+    "run",
+    "system",
+]
 
-GRAVITY = 9.8
-HORIZON = 10.0
 KINDS = ("pendubot", "acrobot", "cart-double-pole", "arm")
 NOISE = 0.1  # of each motor's limit, in evaluation
 
@@ -89,11 +98,6 @@ def _plant(text: str) -> MujocoPlant:
     return MujocoPlant(mujoco.MjModel.from_xml_string(text))
 
 
-def _speed(length: float) -> float:
-    """Twice a uniform rod's angular speed after falling from upright to hanging."""
-    return 2.0 * np.sqrt(3.0 * GRAVITY / length)
-
-
 def system(kind: str, params: dict) -> tuple[MujocoPlant, Task, tuple[float, ...]]:
     """The plant, task and evaluation noise (10 % of each motor's limit) of drawn ``params``."""
     p = dict(params)
@@ -105,7 +109,7 @@ def system(kind: str, params: dict) -> tuple[MujocoPlant, Task, tuple[float, ...
         goal: dict[str, float] = {}
         high = {
             "slider": rail, "hinge_1": np.pi, "hinge_2": np.pi, "slider_dot": 5.0,
-            "hinge_1_dot": _speed(l1 + l2), "hinge_2_dot": 2 * _speed(l2),
+            "hinge_1_dot": fall_speed(l1 + l2), "hinge_2_dot": 2 * fall_speed(l2),
         }  # fmt: skip
         tolerance = {"slider": 0.3, "slider_dot": 0.5}
     else:
@@ -116,7 +120,7 @@ def system(kind: str, params: dict) -> tuple[MujocoPlant, Task, tuple[float, ...
         goal = {"shoulder": pose[0], "elbow": pose[1]}
         high = {
             "shoulder": np.pi, "elbow": np.pi,
-            "shoulder_dot": _speed(l1 + l2), "elbow_dot": 2 * _speed(l2),
+            "shoulder_dot": fall_speed(l1 + l2), "elbow_dot": 2 * fall_speed(l2),
         }  # fmt: skip
         tolerance = {}
     names = plant.state_names

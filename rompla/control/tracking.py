@@ -16,7 +16,7 @@ import numpy as np
 from rompla.learning.model import ForwardModel
 from rompla.utils import wrap_angles
 
-__all__ = ["PlanTracker", "TrackingConfig", "linearise"]
+__all__ = ["PlanTracker", "TrackingConfig", "linearise", "lqr_gains"]
 
 
 @dataclass(frozen=True)

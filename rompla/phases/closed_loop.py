@@ -255,7 +255,9 @@ class ClosedLoopLearner:
     ) -> None:
         self.plant, self.task, self.controller = plant, task, controller
         self.config = config or Phase2Config()
-        if np.any(np.asarray(self.config.learning_noise) > 0) and not hasattr(plant, "set_noise"):
+        if ProcessNoise(force_std=self.config.learning_noise).forced and not hasattr(
+            plant, "set_noise"
+        ):
             raise ValueError(
                 "Phase2Config.learning_noise > 0 needs a plant with set_noise(ProcessNoise) "
                 f"(as rompla's plants have); {type(plant).__name__} has none: use 0"

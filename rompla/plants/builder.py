@@ -72,8 +72,7 @@ def cartpole_mjcf(
         cart_friction=cart_friction, cart_damping=cart_damping, hinge_damping=hinge_damping
     )
     frame_skip = _frame_skip(frame_skip)
-    half = pole_length / 2
-    inertia = pole_mass * pole_length**2 / 12
+    pole = _rod("pole", "hinge", pole_mass, pole_length, hinge_damping, pos=0.0)
     return f"""<mujoco model="cartpole">
 {_header(timestep, gravity, frame_skip)}
   <default>
@@ -81,17 +80,8 @@ def cartpole_mjcf(
   </default>
   <worldbody>
     <light name="light" pos="0 0 6"/>
-    <geom name="rail" type="capsule" fromto="{-rail!r} 0 0  {rail!r} 0 0" size="0.02"/>
-    <body name="cart" pos="0 0 0">
-      <joint name="slider" type="slide" axis="1 0 0" range="{-rail!r} {rail!r}"
-             frictionloss="{cart_friction!r}" damping="{cart_damping!r}"/>
-      <inertial pos="0 0 0" mass="{cart_mass!r}" diaginertia="0.01 0.01 0.01"/>
-      <geom name="cart" type="box" size="0.2 0.15 0.1"/>
-      <body name="pole" pos="0 0 0">
-        <joint name="hinge" type="hinge" axis="0 1 0" damping="{hinge_damping!r}"/>
-        <inertial pos="0 0 {half!r}" mass="{pole_mass!r}"
-                  diaginertia="{inertia!r} {inertia!r} 1e-6"/>
-        <geom name="pole" type="capsule" fromto="0 0 0  0 0 {pole_length!r}" size="0.02"/>
+{_cart(cart_mass, rail, friction=cart_friction, damping=cart_damping)}
+{pole}
       </body>
     </body>
   </worldbody>
@@ -258,12 +248,7 @@ def cart_double_pole_mjcf(
   </default>
   <worldbody>
     <light name="light" pos="0 0 6"/>
-    <geom name="rail" type="capsule" fromto="{-rail!r} 0 0  {rail!r} 0 0" size="0.02"/>
-    <body name="cart" pos="0 0 0">
-      <joint name="slider" type="slide" axis="1 0 0" range="{-rail!r} {rail!r}"
-             damping="{cart_damping!r}"/>
-      <inertial pos="0 0 0" mass="{cart_mass!r}" diaginertia="0.01 0.01 0.01"/>
-      <geom name="cart" type="box" size="0.2 0.15 0.1"/>
+{_cart(cart_mass, rail, friction=0.0, damping=cart_damping)}
 {first}
 {second}
         </body>
@@ -275,6 +260,18 @@ def cart_double_pole_mjcf(
   </actuator>
 </mujoco>
 """
+
+
+def _cart(mass: float, rail: float, *, friction: float, damping: float) -> str:
+    """The rail (a thin capsule) and an open ``<body>`` of the cart on its slide ``slider``,
+    limited to the rail, with Coulomb ``friction`` and viscous ``damping``."""
+    ends = f"{-rail!r} 0 0  {rail!r} 0 0"
+    return f"""    <geom name="rail" type="capsule" fromto="{ends}" size="0.02"/>
+    <body name="cart" pos="0 0 0">
+      <joint name="slider" type="slide" axis="1 0 0" range="{-rail!r} {rail!r}"
+             frictionloss="{friction!r}" damping="{damping!r}"/>
+      <inertial pos="0 0 0" mass="{mass!r}" diaginertia="0.01 0.01 0.01"/>
+      <geom name="cart" type="box" size="0.2 0.15 0.1"/>"""
 
 
 def _rod(body: str, joint: str, mass: float, length: float, damping: float, *, pos: float) -> str:
