@@ -10,6 +10,7 @@ Usage::
     python docs/render_results.py import BENCH.json NAME [--command CMD --commit SHA]
     python docs/render_results.py            # rewrite the marked blocks
     python docs/render_results.py --check    # exit 1 if a block differs from its results
+    python docs/render_results.py figures    # redraw the learning curves from their results
 """
 
 from __future__ import annotations
@@ -177,6 +178,24 @@ def input_date(source: Path) -> str:
     return stamp.isoformat(timespec="seconds")
 
 
+FIGURES = {  # a learning-curve figure of docs/figures/ and the result it is drawn from
+    "pipeline_cartpole": "cartpole-pipeline",
+    "pipeline_dmc": "dmc-cartpole-pipeline",
+    "pipeline_mountain_car": "mountain-car-pipeline",
+}
+
+
+def draw_figures() -> list[Path]:
+    from rompla.bench.pipeline import PUBLISHED
+    from rompla.viz.plots import plot_learning_curves
+
+    paths = []
+    for figure, name in FIGURES.items():
+        paths.append(ROOT / "docs" / "figures" / f"{figure}.png")
+        plot_learning_curves(load(name), paths[-1], published=PUBLISHED)
+    return paths
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="only report stale pages")
@@ -186,7 +205,12 @@ def main(argv: list[str] | None = None) -> int:
     imp.add_argument("name")
     imp.add_argument("--command", dest="made_with")
     imp.add_argument("--commit")
+    sub.add_parser("figures", help="redraw the learning curves from docs/results/")
     args = parser.parse_args(argv)
+    if args.command == "figures":
+        for path in draw_figures():
+            print(f"drew {path.relative_to(ROOT)}")
+        return 0
     if args.command == "import":
         print(f"wrote {import_result(args.source, args.name, args.made_with, args.commit)}")
         return 0

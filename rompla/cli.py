@@ -404,7 +404,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         if args.png:
             from rompla.viz.plots import plot_learning_curves
 
-            plot_learning_curves(result, args.png)
+            plot_learning_curves(result, args.png, published=bench.PUBLISHED)
     elif args.what == "starts":
         from rompla.bench import starts as bench
 

@@ -89,3 +89,36 @@ def test_a_settings_file_reaches_every_job(tmp_path):
         pipeline.run(**kwargs, job=job)
     with pytest.raises(FileNotFoundError, match="settings file"):
         pipeline.run(**kwargs, settings_path=tmp_path / "none.toml", job=job)
+
+
+def test_the_learning_curves_show_each_seed_and_the_published_marks():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rompla.viz.plots import draw_learning_curves
+
+    rows = [
+        {
+            "seed": s,
+            "curve": [
+                {"interaction_s": 5.0 + s, "success": 0.5},
+                {"interaction_s": 9.0 + s, "success": 1.0},
+            ],
+        }
+        for s in range(2)
+    ]
+    fig, ax = plt.subplots()
+    draw_learning_curves(ax, rows, "success", pipeline.PUBLISHED["cartpole-swingup"])
+    seeds = [line for line in ax.lines if line.get_label().startswith("seed")]
+    assert [list(line.get_xdata()) for line in seeds] == [[5.0, 9.0], [6.0, 10.0]]
+    assert [list(line.get_ydata()) for line in seeds] == [[0.5, 1.0], [0.5, 1.0]]
+    # a published learner is a mark above full success over its range of seconds
+    marks = {c.get_label(): c for c in ax.containers}
+    drops = marks["Black-DROPS (published)"]
+    assert list(drops.lines[0].get_xdata()) == [18.0] and drops.lines[0].get_ydata()[0] > 1.0
+    bar = drops.lines[2][0].get_segments()[0]
+    assert bar[:, 0].tolist() == [16.0, 20.0]
+    assert list(marks["PILCO (published)"].lines[0].get_xdata()) == [17.5]
+    plt.close(fig)

@@ -23,6 +23,7 @@ import copy
 import os
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -35,9 +36,37 @@ from rompla.phases.settings import derive_settings, load_settings
 from rompla.sweeps.executor import Executor
 from rompla.tasks.registry import make
 
-__all__ = ["DMC_SEEDS", "TASKS", "format_table", "learn_one", "run", "summarise"]
+__all__ = [
+    "DMC_SEEDS",
+    "PUBLISHED",
+    "TASKS",
+    "Published",
+    "format_table",
+    "learn_one",
+    "run",
+    "summarise",
+]
 
 TASKS = ("cartpole-swingup", "mountain-car", "dmc:cartpole-swingup")
+
+
+@dataclass(frozen=True)
+class Published:
+    """A published learner's real interaction to learn a task like one of the bench's, s (a
+    figure to compare against, not a setting: their cart-pole is not the same MJCF)."""
+
+    name: str
+    low_s: float
+    high_s: float
+    source: str
+
+
+PUBLISHED = {
+    "cartpole-swingup": (
+        Published("PILCO", 17.5, 17.5, "Deisenroth & Rasmussen, ICML 2011"),
+        Published("Black-DROPS", 16.0, 20.0, "Chatzilygeroudis et al., IROS 2017 (medians)"),
+    ),
+}
 DMC_SEEDS = (0, 1, 2, 3, 50, 51, 52, 53)
 
 

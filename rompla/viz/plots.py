@@ -7,13 +7,20 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rompla.viz.logger import split_at_wraps
 
-__all__ = ["plot_learning_curves", "plot_run", "plot_sweep"]
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+    from rompla.bench.pipeline import Published
+
+__all__ = ["draw_learning_curves", "plot_learning_curves", "plot_run", "plot_sweep"]
 
 _WINDOW = 25
 
@@ -204,22 +211,47 @@ def plot_sweep(result: dict, out_dir: str | os.PathLike) -> Path:
     return path
 
 
-def plot_learning_curves(result: dict, path: str | os.PathLike) -> None:
+def plot_learning_curves(
+    result: dict,
+    path: str | os.PathLike,
+    *,
+    published: Mapping[str, Sequence[Published]] | None = None,
+) -> None:
     """``rompla bench pipeline``'s learning curves (its ``result``), one panel per task: the
-    score against the seconds of interaction, a line per seed."""
+    score against the seconds of interaction, a line per seed, and for a task in
+    ``published`` those learners' reported interaction as marks above full success."""
     plt = _pyplot()
     tasks = list(result["summary"])
     fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.6), squeeze=False)
     for ax, task_name in zip(axes[0], tasks, strict=True):
+        rows = [r for r in result["rows"] if r["task"] == task_name]
         metric = result["summary"][task_name]["metric"]
-        for r in result["rows"]:
-            if r["task"] == task_name and r.get("curve"):
-                x = [p["interaction_s"] for p in r["curve"]]
-                ax.plot(x, [p[metric] for p in r["curve"]], marker=".", label=f"seed {r['seed']}")
+        draw_learning_curves(ax, rows, metric, (published or {}).get(task_name, ()))
         ax.set_title(task_name)
-        ax.set_xlabel("real interaction while learning, s")
-        ax.set_ylabel("suite return" if metric == "suite_return" else "success at 10 % noise")
-        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def draw_learning_curves(
+    ax: Axes, rows: Sequence[dict], metric: str, published: Sequence[Published]
+) -> None:
+    """Draw the ``rows``' curves (``metric`` against interaction) into ``ax``; a published
+    learner is a mark just above full success spanning its reported range of seconds."""
+    for r in rows:
+        if r.get("curve"):
+            x = [p["interaction_s"] for p in r["curve"]]
+            ax.plot(x, [p[metric] for p in r["curve"]], marker=".", label=f"seed {r['seed']}")
+    for i, anchor in enumerate(published):  # above full success, clear of the curves
+        ax.errorbar(
+            (anchor.low_s + anchor.high_s) / 2,
+            1.06 + 0.06 * i,
+            xerr=(anchor.high_s - anchor.low_s) / 2,
+            fmt="Ds"[i % 2],
+            color="black",
+            capsize=3,
+            label=f"{anchor.name} (published)",
+        )
+    ax.set_xlabel("real interaction while learning, s")
+    ax.set_ylabel("suite return" if metric == "suite_return" else "success at 10 % noise")
+    ax.legend(fontsize=7)
