@@ -108,6 +108,27 @@ def test_warm_starts():
     np.testing.assert_array_equal(gen_c, np.zeros(10))
 
 
+@pytest.mark.parametrize("floor", [None, 0.001])
+def test_a_mutation_floor_spreads_each_childs_step_over_the_decades(floor):
+    """Copies of one parent, every gene mutated: a child's RMS step over its 2,000 genes is its
+    own scale times the width, all at ``mutation_scale`` without a floor, log-uniform between
+    floor and scale with one."""
+    config = GeneticConfig(
+        population=400, elite=0, crossover_rate=0.0, mutation_rate=1.0, mutation_floor=floor
+    )
+    opt = GeneticOptimizer(-100.0, 100.0, shape=(2000,), config=config, rng=7)
+    parent = np.zeros((400, 2000))
+    kids = opt.reset(candidates=parent, costs=np.arange(400.0)).ask()
+    scale = np.sqrt(np.mean(kids**2, axis=1)) / 200.0  # steps of 2-20 are never reflected
+    if floor is None:
+        np.testing.assert_allclose(scale, 0.1, rtol=0.1)
+    else:
+        decades = np.log10(scale / 0.1) / np.log10(floor / 0.1)  # uniform on [0, 1]
+        assert decades.min() > -0.05 and decades.max() < 1.05
+        counts = np.histogram(np.clip(decades, 0, 1), bins=4, range=(0, 1))[0]
+        assert np.all(np.abs(counts - 100) < 35), counts
+
+
 def test_non_finite_costs_rank_last():
     opt = GeneticOptimizer(
         -1.0, 1.0, shape=(1,), config=GeneticConfig(population=4, elite=1), rng=6
@@ -137,6 +158,8 @@ def test_bad_arguments():
         GeneticConfig(mutation_rate=2.0)
     with pytest.raises(ValueError, match="max_generations"):
         GeneticConfig(max_generations=0)
+    with pytest.raises(ValueError, match="mutation_floor"):
+        GeneticConfig(mutation_floor=0.2)  # above mutation_scale
     with pytest.raises(ValueError, match="GeneticConfig"):
         GeneticOptimizer(0.0, 1.0, config={"population": 4})
     opt = GeneticOptimizer(np.zeros(2), np.ones(2), config=GeneticConfig(population=4))

@@ -10,8 +10,9 @@ Breeding ("### Selection / Crossover / Mutation" in :meth:`GeneticOptimizer.ask`
 best of the last told generation pass unchanged; every other child has two parents picked by
 tournament, is recombined by blend (BLX-alpha) or uniform crossover with probability
 ``crossover_rate``, and each gene is mutated with probability ``mutation_rate`` by Gaussian noise of
-standard deviation ``mutation_scale * (upper - lower)``; genes leaving the box are reflected back
-into it.  With elitism the best cost of successive generations never increases for a fixed cost.
+standard deviation ``mutation_scale * (upper - lower)`` (with ``mutation_floor``, each child's scale
+drawn log-uniformly between the two); genes leaving the box are reflected back into it.  With
+elitism the best cost of successive generations never increases for a fixed cost.
 
 Model-predictive control warm-starts every control step from the last one: :meth:`reset` with the
 previous (shifted) candidates and their costs makes the next :meth:`ask` breed from them.
@@ -63,6 +64,10 @@ class GeneticConfig:
         mutation_rate: probability that a gene of a child is mutated.
         mutation_decay: factor applied to the mutation scale after every generation (1: none);
             restored by :meth:`GeneticOptimizer.reset`.
+        mutation_floor: with a value in ``(0, mutation_scale]``, each child's mutation scale is
+            drawn log-uniformly between it and ``mutation_scale`` (both decayed alike), so that
+            one generation searches both far and fine: the fine step a box's far end does not
+            tell (None: every child mutates at ``mutation_scale``).
         tournament: tournament size of parent selection (>= 1; 1 is uniform random choice).
         max_generations: generations after which :meth:`GeneticOptimizer.stop` reports
             ``"maxiter"`` (None: never).
@@ -81,6 +86,7 @@ class GeneticConfig:
     mutation_scale: float = 0.1
     mutation_rate: float = 0.5
     mutation_decay: float = 1.0
+    mutation_floor: float | None = None
     tournament: int = 2
     max_generations: int | None = None
     tolfun: float = 1e-12
@@ -102,6 +108,11 @@ class GeneticConfig:
             )
         if not 0 < self.mutation_decay <= 1:
             raise ValueError(f"mutation_decay must be in (0, 1], got {self.mutation_decay!r}")
+        floor = self.mutation_floor
+        if floor is not None and not 0 < floor <= self.mutation_scale:
+            raise ValueError(
+                f"mutation_floor must be in (0, mutation_scale] or None, got {floor!r}"
+            )
         if int(self.tournament) != self.tournament or self.tournament < 1:
             raise ValueError(f"tournament must be an integer >= 1, got {self.tournament!r}")
         generations = self.max_generations
@@ -319,7 +330,11 @@ class GeneticOptimizer:
         kids = np.where(recombine, mixed, a)
         ### Mutation: Gaussian per gene with probability mutation_rate, reflected into the box
         mutate = rng.random(kids.shape) < cfg.mutation_rate
-        noise = rng.standard_normal(kids.shape) * (self._scale * (self.upper - self.lower))
+        scale = np.full((m,) + (1,) * len(self.shape), self._scale)
+        if cfg.mutation_floor is not None:
+            span = np.log(cfg.mutation_floor / cfg.mutation_scale)
+            scale = scale * np.exp(span * rng.random(scale.shape))
+        noise = rng.standard_normal(kids.shape) * (scale * (self.upper - self.lower))
         children[n_elite:] = self._reflect(kids + mutate * noise)
         return children
 
