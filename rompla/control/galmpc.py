@@ -14,19 +14,16 @@ The cost (eq. 4, per predicted state ``S`` against its reference ``R``)::
 
     J = ||R - S||_w  -  K * sigma(S) * D(S + 2 std(S), R)
 
-``||.||_w`` is the task's weighted, angle-wrapped norm (``Task.distance``); ``std`` is the model's
-per-dimension confidence; ``sigma = ||std||_w`` is that confidence combined into a scalar in the
-same weighted units as the tracking error; ``D`` is the density of ``N(R, diag(d_1..d_n))``
-normalised to peak 1, ``D(x, R) = exp(-1/2 sum_j (x_j - R_j)^2 / d_j)``, so ``K`` is "how much
-tracking error one unit of (weighted) model uncertainty near the reference is worth".  With a
-mature (or true) model ``std = 0`` and only tracking remains.
+``||.||_w`` is the task's weighted, angle-wrapped norm (``Task.distance``), ``std`` the model's
+per-dimension confidence and ``sigma = ||std||_w``; ``D(x, R) = exp(-1/2 sum_j (x_j - R_j)^2 /
+d_j)``, so ``K`` is what one unit of weighted model uncertainty near the reference is worth in
+tracking error.  With a mature (or true) model ``std = 0`` and only tracking remains.
 
-Modes (:class:`GALMPCConfig`): ``"one_step"``, the paper's, searches one action against the
-reference one control period ahead; ``"horizon"`` searches ``horizon_blocks`` piecewise-constant
-action blocks, the cost summed along the predicted rollout against the reference ahead (the goal
-once it runs out) plus a penalty for leaving the valid region, the population carried from step
-to step; ``"hybrid"`` is one-step while reference remains, then horizon.  Only the horizon
-modes see a fall coming at the top, so only they can hold the goal.
+Modes (:class:`GALMPCConfig`): ``"one_step"`` (the paper's) searches one action against the
+reference a period ahead; ``"horizon"`` searches ``horizon_blocks`` piecewise-constant blocks,
+the cost summed along the rollout against the reference ahead (then the goal) plus a penalty
+for leaving the valid region, the population carried from step to step; ``"hybrid"`` is
+one-step while reference remains.  Only the horizon modes see a fall coming, and hold the goal.
 """
 
 from __future__ import annotations

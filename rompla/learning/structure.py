@@ -8,10 +8,8 @@ Four facts are derived, each from what the MJCF says (:func:`derive_structure`):
 2. **A slide's position does not change the accelerations** when nothing in the model depends
    on it: no joint stiffness, no position-dependent actuator (``biasprm[1] = 0``), no tendon or
    equality constraint, no joint before it in its chain (it translates its whole subtree), and
-   no contact its body can make (every geom pair that includes a
-   geom of the slide's subtree is excluded by ``contype``/``conaffinity``).  The rail's ends
-   are not dynamics to the learner: leaving the range is the plant's invalid region.  Gravity
-   along the slide is a constant force, the same at every position.
+   no contact its subtree's geoms can make (``contype``/``conaffinity``).  Leaving the rail's
+   range is the plant's invalid region, not dynamics; gravity along the slide is constant.
 3. **A slide's velocity does not change the accelerations** when, in addition, its damping
    force over the task's velocity range plus its friction loss is below 1e-3 of the force
    its actuators can exert (an approximation, stated as such: the friction is negligible),
@@ -24,9 +22,8 @@ Four facts are derived, each from what the MJCF says (:func:`derive_structure`):
    continuous where the angle wraps, and with gravity's torque linear in the features
    (``circular=False`` leaves the angles plain).
 
-Hinge angles are always inputs (gravity acts through them).  Plants that are not MJCF models
-get the plain model.  :func:`hinges_in_series` counts the links of the longest hinged chain:
-two or more in series (a double pendulum) make a system that amplifies small errors.
+Hinge angles are always inputs; plants that are not MJCF models get the plain model.
+:func:`hinges_in_series` counts the links of the longest hinged chain.
 """
 
 from __future__ import annotations

@@ -10,8 +10,7 @@ Its rules, each in a sentence (the findings behind them are in ``docs/design-not
   from where it ended (two at most); phase 1 executes the shortest of five plans;
 - phase 1 executes its plans open loop, with feedback around them where two or more hinged
   links are in series (:func:`~rompla.learning.structure.hinges_in_series`);
-- GAL-MPC runs three generations of its GA per control step and per action dimension, its
-  mutations from a tenth of an action's range down to a hundredth;
+- GAL-MPC's GA runs three generations per step and action, mutating by 1-10 % of the range;
 - a phase-2 episode ends once its outcome is decided (the hold broke, or it passed);
 - angles enter the model as their sine and cosine where the MJCF says only the rotation acts;
 - phase 2 stops after a real success (three in a row once an episode failed) that twenty noisy
@@ -20,8 +19,7 @@ Its rules, each in a sentence (the findings behind them are in ``docs/design-not
   a force disturbance of a tenth of each actuator's half-range;
 - budgets scale with the problem: planner nodes with the held actions a horizon spans, KiPLA
   iterations and phase-2 episodes with the model's input dimension;
-- a controller reset away from its references regulates when the model says it can, else
-  re-plans with phase 1's planner;
+- a controller reset away from its references regulates if the model says it can, else re-plans;
 - everything else is in normalised units (sampling half-widths, the task's weighted metric).
 
 A run may carry explicit settings instead (:class:`Settings`, or a JSON or TOML file read by
