@@ -10,7 +10,7 @@ Its rules, each in a sentence (the findings behind them are in ``docs/design-not
   from where it ended (two at most); phase 1 executes the shortest of five plans;
 - phase 1 executes its plans open loop, with feedback around them where two or more hinged
   links are in series (:func:`~rompla.learning.structure.hinges_in_series`);
-- GAL-MPC's GA runs three generations per step and action, mutating by 1-10 % of the range;
+- GAL-MPC runs three generations of its GA per control step and per action dimension;
 - a phase-2 episode ends once its outcome is decided (the hold broke, or it passed);
 - angles enter the model as their sine and cosine where the MJCF says only the rotation acts;
 - phase 2 stops after a real success (three in a row once an episode failed) that twenty noisy
@@ -63,7 +63,6 @@ EPISODES_PER_INPUT = 5
 MATCH_TOLERANCE = 0.15
 REPLAN_ATTEMPTS = 3
 GA_GENERATIONS = 3
-MUTATION_FLOOR = 0.01  # of an action's range: the GA's finest step
 FINISHES = 2
 PHASE2_REPLAY_PASSES = 10
 IMAGINED_EPISODES = 20
@@ -192,9 +191,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             replay_passes=PHASE2_REPLAY_PASSES,
             # Three generations of the GA per control step: with one, swing-ups at short
             # control periods missed the pole at the top.  The genes are blocks times actions,
-            # and a two-motor arm held its pose only with twice the generations.  Mutations
-            # from a tenth of an action's range down to a hundredth: a motor strong for its
-            # load balances with a small fraction of its range.
+            # and a two-motor arm held its pose only with twice the generations.
             mpc=GALMPCConfig(
                 mode="horizon",
                 K=0.0,
@@ -202,7 +199,6 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
                 horizon_ga=replace(
                     GALMPCConfig().horizon_ga,
                     max_generations=GA_GENERATIONS * plant.action_dim,
-                    mutation_floor=MUTATION_FLOOR,
                 ),
             ),
             # A start fits a reference as closely as an execution must match its plan in
