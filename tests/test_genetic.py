@@ -119,7 +119,8 @@ def test_a_mutation_floor_spreads_each_childs_step_over_the_decades(floor):
     opt = GeneticOptimizer(-100.0, 100.0, shape=(2000,), config=config, rng=7)
     parent = np.zeros((400, 2000))
     kids = opt.reset(candidates=parent, costs=np.arange(400.0)).ask()
-    scale = np.sqrt(np.mean(kids**2, axis=1)) / 200.0  # steps of 2-20 are never reflected
+    # steps of 0.2-20 in a box of +-100: a reflection is a 5-sigma event at the largest scale
+    scale = np.sqrt(np.mean(kids**2, axis=1)) / 200.0
     if floor is None:
         np.testing.assert_allclose(scale, 0.1, rtol=0.1)
     else:
