@@ -72,6 +72,9 @@ def test_derived_time_scale_and_noise_follow_the_plant_and_task():
     c = derive_settings(car, car_task)
     assert c.kipla.planner.hold_steps == 4 and c.phase2.learning_noise == pytest.approx(0.1)
     assert c.structure is None  # not an MJCF model: the plain model
+    # the GA: thirty generations a held action, warm-started from step to step
+    ga = [x.phase2.mpc.horizon_ga.max_generations for x in (s, slow, c)]
+    assert ga == [30 // 5, round(30 / 20), round(30 / 4)] == [6, 2, 8]
     arm = rompla.MujocoPlant(mujoco.MjModel.from_xml_string(two_link_mjcf(torque_limits=(6, 3))))
     a = derive_settings(arm, replace(task, **_two_link_task()))
     # a tenth of each motor's half-range, and the GA's generations per action dimension

@@ -10,7 +10,9 @@ Its rules, each in a sentence (the findings behind them are in ``docs/design-not
   from where it ended (two at most); phase 1 executes the shortest of five plans;
 - phase 1 executes its plans open loop, with feedback around them where two or more hinged
   links are in series (:func:`~rompla.learning.structure.hinges_in_series`);
-- GAL-MPC runs three generations of its GA per control step and per action dimension;
+- GAL-MPC's GA, warm-started from step to step, runs thirty generations per held action and
+  per action dimension (six a control step on the paper's cart-pole, three at dm_control's
+  10 ms periods);
 - a phase-2 episode ends once its outcome is decided (the hold broke, or it passed);
 - angles enter the model as their sine and cosine where the MJCF says only the rotation acts;
 - phase 2 stops after a real success (three in a row once an episode failed) that twenty noisy
@@ -62,7 +64,7 @@ ITERATIONS_PER_INPUT = 30
 EPISODES_PER_INPUT = 5
 MATCH_TOLERANCE = 0.15
 REPLAN_ATTEMPTS = 3
-GA_GENERATIONS = 3
+GA_GENERATIONS_PER_HOLD = 30
 FINISHES = 2
 PHASE2_REPLAY_PASSES = 10
 IMAGINED_EPISODES = 20
@@ -133,6 +135,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
     steps = max(1, round(HOLD_FRACTION_OF_HORIZON * task.horizon / plant.dt))
     holds_per_horizon = max(1, round(task.horizon / (steps * plant.dt)))
     inputs = plant.state_dim + plant.action_dim
+    generations = max(1, round(GA_GENERATIONS_PER_HOLD / steps))
     # A tenth of each actuator's half-range (one number where they are all alike).
     noise = NOISE_FRACTION_OF_ACTION * (np.asarray(plant.action_high) - plant.action_low) / 2
     learning_noise = float(noise[0]) if np.all(noise == noise[0]) else tuple(noise.tolist())
@@ -189,16 +192,18 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             # along an input that varies little in its receptive field, as the pole's angle
             # does while it balances.  Passes cost computation, not interaction.
             replay_passes=PHASE2_REPLAY_PASSES,
-            # Three generations of the GA per control step: with one, swing-ups at short
-            # control periods missed the pole at the top.  The genes are blocks times actions,
-            # and a two-motor arm held its pose only with twice the generations.
+            # The GA starts each step from the last step's generation, so the search an action
+            # gets before it is applied grows with the steps it is held.  Ten generations a
+            # hold missed the pole at the top of dm_control's swing-ups; fifteen left a light
+            # cart with a strong motor reaching the goal but seldom balancing.  The genes are
+            # blocks times actions, hence per action dimension.
             mpc=GALMPCConfig(
                 mode="horizon",
                 K=0.0,
                 block_steps=steps,
                 horizon_ga=replace(
                     GALMPCConfig().horizon_ga,
-                    max_generations=GA_GENERATIONS * plant.action_dim,
+                    max_generations=generations * plant.action_dim,
                 ),
             ),
             # A start fits a reference as closely as an execution must match its plan in
