@@ -45,8 +45,17 @@ def names() -> list[str]:
 def made_by(result: dict) -> str:
     """One line: the command, the commit and the date that produced ``result``."""
     p = result["provenance"]
-    commit = "an unknown commit" if p["commit"] is None else f"commit {p['commit'][:7]}"
+    commit = "an unknown commit" if p["commit"] is None else f"commit {short_commit(p)}"
     return f"Made by `{shown(p['command'])}` at {commit}, {p['date'][:10]}."
+
+
+def short_commit(provenance: dict) -> str:
+    """The commit's first seven digits, marked when the tree had uncommitted changes (the
+    page that shows the result says which)."""
+    if provenance["commit"] is None:
+        return "?"
+    dirty = " (uncommitted changes)" if provenance.get("dirty") else ""
+    return provenance["commit"][:7] + dirty
 
 
 def shown(command: str) -> str:
@@ -92,11 +101,8 @@ def spaced(text: str) -> str:
 
 def summary_line(name: str) -> str:
     result = load(name)
-    commit = result["provenance"]["commit"]
-    return "\n".join(
-        f"{line} {'?' if commit is None else commit[:7]} |"
-        for line in _summary(result).splitlines()
-    )
+    commit = short_commit(result["provenance"])
+    return "\n".join(f"{line} {commit} |" for line in _summary(result).splitlines())
 
 
 def _summary(result: dict) -> str:
