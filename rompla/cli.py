@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -339,8 +341,28 @@ def _executor(args: argparse.Namespace):
     executor = make_executor(workers=args.workers, ray=args.ray)
     try:
         yield executor
+    except BaseException:
+        executor.terminate()  # nobody is left to collect the running jobs' results
+        raise
+    executor.close()
+
+
+@contextlib.contextmanager
+def _sigterm_exits():
+    """SIGTERM raises SystemExit(143), so that a terminated command ends as an interrupted one
+    does: its workers stopped, its files closed (the default handler kills this process alone)."""
+
+    def handler(signum: int, frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    if threading.current_thread() is not threading.main_thread():
+        yield  # only the main thread may handle signals
+        return
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
     finally:
-        executor.close()
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -657,7 +679,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     args.argv = argv  # a bench's result records the command that made it
     try:
-        return args.run(args)
+        with _sigterm_exits():
+            return args.run(args)
     except (ValueError, FileNotFoundError) as err:
         print(f"rompla: error: {err}", file=sys.stderr)
         return 2

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -150,6 +151,45 @@ def test_a_job_submitted_to_a_broken_pool_is_lost_not_raised():
         assert executor.submit(sum, [1, 2]).result(timeout=120) == 3
     finally:
         executor.close()
+
+
+def _sleep_with_pid(pid_file: str) -> None:
+    Path(pid_file).write_text(str(os.getpid()))
+    time.sleep(600)
+
+
+def _ended(pid: int) -> bool:
+    """The process is gone or a zombie (its parent, the fork server, has not reaped it yet)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads process states from /proc")
+def test_a_terminated_command_ends_its_running_workers(tmp_path):
+    """SIGTERM to a command (a bench, a sweep) exits it with 143 and ends the jobs its workers
+    are running, instead of leaving them to run on without it."""
+    from argparse import Namespace
+
+    from rompla.cli import _executor, _sigterm_exits
+
+    pid_file = tmp_path / "pid"
+    with pytest.raises(SystemExit) as exited:
+        with _sigterm_exits(), _executor(Namespace(workers=2, ray=None)) as executor:
+            executor.submit(_sleep_with_pid, str(pid_file))
+            deadline = time.monotonic() + 120
+            while not pid_file.is_file() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(60)  # interrupted by the signal
+    assert exited.value.code == 128 + signal.SIGTERM
+    worker = int(pid_file.read_text())
+    deadline = time.monotonic() + 30
+    while not _ended(worker) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _ended(worker)
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler was the command's
 
 
 def test_a_failed_job_is_retried_once():

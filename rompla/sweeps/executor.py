@@ -51,6 +51,10 @@ class Executor:
     def close(self) -> None:
         """Stop the workers, cancelling jobs not yet started."""
 
+    def terminate(self) -> None:
+        """Stop the workers now, ending the jobs they run (the sweep was interrupted)."""
+        self.close()
+
 
 class LocalExecutor(Executor):
     """``workers`` local processes (default: every core); ``workers=1`` runs each job in this
@@ -98,6 +102,15 @@ class LocalExecutor(Executor):
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def terminate(self) -> None:
+        if self._pool is not None:
+            # Shutting the pool down leaves a running job's worker at it until the job ends;
+            # the pool names its workers only privately before Python 3.14's terminate_workers.
+            workers = list((self._pool._processes or {}).values())
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            for worker in workers:
+                worker.terminate()
 
 
 class RayExecutor(Executor):
