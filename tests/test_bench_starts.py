@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -52,8 +54,12 @@ def test_evaluate_reports_how_episodes_began(mountain_car):
     plant, task = mountain_car
     boxed = task.with_start_box([-0.9, -0.02], [-0.2, 0.02])
     settings = derive_settings(plant, boxed)
+    # test time: the GA's old budget (the bookkeeping is checked, not the successes)
+    mpc = replace(
+        settings.phase2.mpc, horizon_ga=replace(settings.phase2.mpc.horizon_ga, max_generations=3)
+    )
     controller = rompla.Controller.for_plant(
-        None, plant, boxed, config=settings.phase2.mpc, rng=0, replan=settings.phase2.replan
+        None, plant, boxed, config=mpc, rng=0, replan=settings.phase2.replan
     )
     result = evaluate(
         controller, lambda s: rompla.make("mountain-car")[0], boxed, episodes=4, seconds=150.0

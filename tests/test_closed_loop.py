@@ -563,7 +563,11 @@ def test_a_plant_of_the_protocol_alone_learns_like_the_built_in_one():
     assert derive_settings(built_in, task) == replace(
         settings, phase2=replace(settings.phase2, learning_noise=0.1)
     )
-    short = replace(settings, phase2=replace(settings.phase2, max_episodes=2))  # test time
+    # test time: two episodes, and a GA of one generation (both runs are to be equal, not good)
+    mpc = replace(
+        settings.phase2.mpc, horizon_ga=replace(settings.phase2.mpc.horizon_ga, max_generations=1)
+    )
+    short = replace(settings, phase2=replace(settings.phase2, max_episodes=2, mpc=mpc))
     result = learn(plant, task, settings=short, seed=0)
     reference = learn(built_in, task, settings=short, seed=0)
     assert result.summary["phase2_episodes"] == 2

@@ -488,12 +488,10 @@ def test_a_two_motor_arm_holds_a_pose_against_gravity_with_the_true_model():
         horizon=5.0,
     )
     config = derive_settings(plant, task).phase2.mpc
-    held = []
-    for seed in range(2):
-        controller = GALMPC.for_plant(None, plant, task, config=config, rng=seed)
-        record = run_episode(controller, plant, task, seconds=1.6)
-        held.append(bool(np.all(task.holds(record.states))))
-        mean = record.actions.mean(axis=0)
-        # the shoulder carries the arm: its mean torque is gravity's, about -4.3 N m
-        assert -5.5 < mean[0] < -3.0 and abs(mean[1]) < 2.0, mean
-    assert all(held), held
+    # one seed: each control step costs twelve generations of the true model's rollouts
+    controller = GALMPC.for_plant(None, plant, task, config=config, rng=0)
+    record = run_episode(controller, plant, task, seconds=1.6)
+    assert np.all(task.holds(record.states))
+    mean = record.actions.mean(axis=0)
+    # the shoulder carries the arm: its mean torque is gravity's, about -4.3 N m
+    assert -5.5 < mean[0] < -3.0 and abs(mean[1]) < 2.0, mean

@@ -175,6 +175,7 @@ def test_a_terminated_command_ends_its_running_workers(tmp_path):
     from rompla.cli import _executor, _sigterm_exits
 
     pid_file = tmp_path / "pid"
+    before = signal.getsignal(signal.SIGTERM)  # not the default once Ray has run here
     with pytest.raises(SystemExit) as exited:
         with _sigterm_exits(), _executor(Namespace(workers=2, ray=None)) as executor:
             executor.submit(_sleep_with_pid, str(pid_file))
@@ -189,7 +190,7 @@ def test_a_terminated_command_ends_its_running_workers(tmp_path):
     while not _ended(worker) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert _ended(worker)
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler was the command's
+    assert signal.getsignal(signal.SIGTERM) is before  # the command's handler was its own
 
 
 def test_a_failed_job_is_retried_once():
