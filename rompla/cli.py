@@ -185,7 +185,8 @@ def _cmd_learn(args: argparse.Namespace) -> int:
             kipla = learn_phase1(plant, task, logger=logger, **options)
             summary = {**kipla.summary(), "phase1_iterations": len(kipla.history)}
         else:
-            result = learn(plant, task, logger=logger, **options)
+            with _executor(args) as executor:
+                result = learn(plant, task, logger=logger, executor=executor, **options)
             summary = result.summary
             if _is_suite_plant(plant) and result.controller is not None:
                 _score_suite(result, plant, args)
@@ -529,9 +530,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="the paper's plain LWPR model (all rates from all inputs), without the structure "
         "derived from the MJCF",
     )
+    p.add_argument(
+        "--workers",
+        type=int,
+        help="local processes phase 2's imagined episodes run on (default: every core; the "
+        "result is the same for any number)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_recording(p)
-    p.set_defaults(run=_cmd_learn)
+    p.set_defaults(run=_cmd_learn, ray=None)
 
     p = sub.add_parser("eval", help="success rate of a learned controller under noise")
     p.add_argument("run_dir", metavar="DIR", help="a `rompla learn` output folder")

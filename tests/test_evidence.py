@@ -13,6 +13,7 @@ from rompla.learning.model import TrueModel
 from rompla.phases.closed_loop import ClosedLoopLearner, EpisodeSummary, Phase2Config
 from rompla.phases.evidence import model_errors, success_interval
 from rompla.plants.model_plant import ModelErrors, ModelPlant
+from rompla.sweeps.executor import LocalExecutor
 
 Z95 = 1.959963984540054
 
@@ -255,7 +256,7 @@ def test_a_success_its_siblings_fail_does_not_stop(car_phase2):
     """The dreams in the model pass, but the sibling models the data allow disagree (here: a
     car without a motor): the rule does not pass, and the evidence shows both sets."""
     learner = car_phase2(imagined_episodes=2, imagined_siblings=True)
-    learner.sibling = lambda: TrueModel.of_plant(
+    learner.sibling = lambda rng: TrueModel.of_plant(
         rompla.MountainCarPlant(rompla.MountainCarParams(power=0.0))
     )
     summary = learner.episode()
@@ -268,9 +269,45 @@ def test_a_success_its_siblings_fail_does_not_stop(car_phase2):
     assert evidence["confidence"] == evidence["siblings"]["interval"][0]
     # siblings that are the car itself agree with the model: the rule passes
     learner = car_phase2(imagined_episodes=2, imagined_siblings=True)
-    learner.sibling = lambda: TrueModel.of_plant(rompla.MountainCarPlant())
+    learner.sibling = lambda rng: TrueModel.of_plant(rompla.MountainCarPlant())
     summary = learner.episode()
     assert (summary.sibling_wins, summary.sibling_run) == (2, 2) and learner.solved
+
+
+class _Counted(LocalExecutor):
+    """A pool that counts the jobs given to it."""
+
+    jobs = 0
+
+    def submit(self, fn, *args):
+        self.jobs += 1
+        return super().submit(fn, *args)
+
+
+def test_dreams_on_a_pool_of_processes_count_as_dreams_here(car_phase2):
+    """Every dream's draws are made before any runs: a pool of two counts the successes one
+    process counts, in the model, with its errors and in its siblings, early stop and all,
+    and leaves the learner's generator where it leaves it."""
+    here, pool = car_phase2(), car_phase2()
+    pool.executor = _Counted(2)
+    try:
+        for learner in (here, pool):
+            learner.episode()  # real transitions for the siblings
+        brake = ModelErrors(
+            states=np.array([[-0.5, 0.0]]),
+            actions=np.zeros((1, 1)),
+            errors=np.array([[0.0, -0.002]]),
+            weights=np.ones(2),
+            action_weights=np.ones(1),
+        )
+        for options in ({}, {"siblings": True}, {"errors": brake, "allowed_failures": 1}):
+            counts = [learner.imagine(3, **options) for learner in (here, pool)]
+            assert counts[0] == counts[1], options
+            assert here.rng.bit_generator.state == pool.rng.bit_generator.state
+        assert counts[0] == (0, 2)  # the brake stops every car; the second failure ends them
+        assert pool.executor.jobs >= 3 + 3 + 2
+    finally:
+        pool.executor.close()
 
 
 def test_a_sibling_learns_a_bootstrap_resample_of_every_real_transition(car_phase2):

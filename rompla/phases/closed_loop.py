@@ -26,6 +26,7 @@ import copy
 import math
 import os
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
@@ -48,6 +49,7 @@ from rompla.phases.episodes import EpisodeRecord, draw_start, run_episode
 from rompla.phases.evidence import model_errors, success_interval
 from rompla.plants.base import Plant, ProcessNoise
 from rompla.plants.model_plant import ModelErrors, ModelPlant
+from rompla.sweeps.executor import Executor
 from rompla.tasks.task import Task
 from rompla.utils import as_rng
 
@@ -239,6 +241,9 @@ class ClosedLoopLearner:
             with phase 2's own (``config.replay_passes``), since both shape the receptive
             fields phase 2 refines.  Replaying phase 2's alone left a controller that held
             83 % at 1 N where replaying all held 100 % (tuning seed 12).
+        executor: where the stop rule's imagined episodes run, as many at once as it has
+            workers (:class:`~rompla.sweeps.executor.LocalExecutor`); None runs them here,
+            one after another.  The result is the same.
     """
 
     def __init__(
@@ -252,8 +257,10 @@ class ClosedLoopLearner:
         callback: EpisodeCallback | None = None,
         checkpoint_dir: str | os.PathLike | None = None,
         learned: TransitionBuffer | None = None,
+        executor: Executor | None = None,
     ) -> None:
         self.plant, self.task, self.controller = plant, task, controller
+        self.executor = executor
         self.config = config or Phase2Config()
         if ProcessNoise(force_std=self.config.learning_noise).forced and not hasattr(
             plant, "set_noise"
@@ -340,8 +347,12 @@ class ClosedLoopLearner:
         allowed_failures: int | None = None,
         siblings: bool = False,
     ) -> tuple[int, int]:
-        """A copy of the controller's episodes in the learned model, under the learning noise
+        """Copies of the controller run episodes in the learned model, under the learning noise
         and ``errors`` (nothing is learned, nothing real is run).
+
+        Every episode's draws (its noise, start, the copy's GA generator and its sibling) are
+        made first, in order, so the result is the same wherever and however many at a time
+        the episodes run (the learner's ``executor``).
 
         Args:
             episodes: how many to run.
@@ -354,33 +365,59 @@ class ClosedLoopLearner:
         Returns:
             ``(successes, episodes run)``.
         """
-        controller = copy.deepcopy(self.controller)
-        noise = ProcessNoise(force_std=self.config.learning_noise)
-        wins = 0
-        for run in range(1, episodes + 1):
-            world, world_errors = controller.model, errors
-            if siblings:
-                world = self.sibling()
-                world_errors = None if errors is None else self.dream_errors(world)
-            dream = ModelPlant(
-                world,
-                self.plant,
-                noise=noise,
-                rng=int(self.rng.integers(2**31)),
-                errors=world_errors,
-            )
-            record = run_episode(
-                controller,
-                dream,
-                self.task,  # they test the stop: on the task's own hold
-                seconds=self.config.episode_seconds,
-                start=draw_start(self.task, self.plant, self.rng),
-                until_decided=self.config.until_decided,
-            )
-            wins += record.success
+        draws = [
+            (draw_start(self.task, self.plant, self.rng), *self.rng.integers(2**31, size=3))
+            for _ in range(episodes)
+        ]
+        wins = run = 0
+        for success in self._dream_outcomes(self._dream_jobs(draws, errors, siblings)):
+            run += 1
+            wins += success
             if allowed_failures is not None and run - wins > allowed_failures:
                 break
         return wins, run
+
+    def _dream_jobs(
+        self, draws: list[tuple], errors: ModelErrors | None, siblings: bool
+    ) -> Iterator[tuple]:
+        """The arguments of :func:`_dream` for each of ``draws``, made as they are needed (a
+        sibling model takes a while to learn)."""
+        noise = ProcessNoise(force_std=self.config.learning_noise)
+        for start, noise_seed, controller_seed, sibling_seed in draws:
+            world, world_errors = self.model, errors
+            if siblings:
+                world = self.sibling(rng=int(sibling_seed))
+                world_errors = None if errors is None else self.dream_errors(world)
+            dream = ModelPlant(
+                world, self.plant, noise=noise, rng=int(noise_seed), errors=world_errors
+            )
+            yield (
+                self.controller,
+                dream,
+                self.task,  # they test the stop: on the task's own hold
+                self.config,
+                start,
+                int(controller_seed),
+            )
+
+    def _dream_outcomes(self, dreams: Iterator[tuple]) -> Iterator[bool]:
+        """Each dream's success in order, up to ``executor.workers`` of them running at once;
+        those still running when the caller stops are cancelled or left to end."""
+        if self.executor is None:
+            for args in dreams:
+                yield _dream(*args)
+            return
+        running: deque = deque()
+        try:
+            for args in dreams:
+                running.append(self.executor.submit(_dream, *args))
+                if len(running) >= self.executor.workers:
+                    yield running.popleft().result()
+            while running:
+                yield running.popleft().result()
+        finally:
+            for job in running:
+                job.cancel()
 
     def run(self) -> list[EpisodeSummary]:
         """Episodes until :attr:`solved` or ``config.max_episodes``."""
@@ -458,16 +495,18 @@ class ClosedLoopLearner:
             real.extend(part.states, part.actions, part.next_states)
         return real
 
-    def sibling(self) -> ForwardModel:
+    def sibling(self, rng: np.random.Generator | int | None = None) -> ForwardModel:
         """Another model the real transitions allow: the model's construction (its
         ``unfitted()``) taught a bootstrap resample of every real transition, then replayed
         ``config.replay_passes`` times, as the model is.  A model that cannot be rebuilt (one
-        without ``unfitted``, e.g. a true model) is its own sibling."""
+        without ``unfitted``, e.g. a true model) is its own sibling.  ``rng`` draws the
+        resample and the replays' order (default: the learner's generator)."""
+        rng = self.rng if rng is None else as_rng(rng)
         real = self._real()
         unfitted = getattr(self.model, "unfitted", None)
         if unfitted is None or not len(real):
             return self.model
-        pick = self.rng.integers(len(real), size=len(real))
+        pick = rng.integers(len(real), size=len(real))
         sample = TransitionBuffer(real.states[pick], real.actions[pick], real.next_states[pick])
         model = unfitted()
         learn_transitions(
@@ -475,7 +514,7 @@ class ClosedLoopLearner:
             TransitionBuffer.empty(*real.dims),
             sample,
             replay_passes=self.config.replay_passes,
-            rng=self.rng,
+            rng=rng,
         )
         return model
 
@@ -622,6 +661,7 @@ class ClosedLoopLearner:
         *,
         config: Phase2Config,
         callback: EpisodeCallback | None = None,
+        executor: Executor | None = None,
     ) -> ClosedLoopLearner:
         """Continue the phase-2 run checkpointed in ``directory``.
 
@@ -654,6 +694,7 @@ class ClosedLoopLearner:
             rng=0,
             callback=callback,
             checkpoint_dir=directory,
+            executor=executor,
         )
         learner.rng.bit_generator.state = saved.rng_state
         learner.history = [EpisodeSummary(**e) for e in saved.payload["history"]]
@@ -663,6 +704,30 @@ class ClosedLoopLearner:
         if PENDING + "states" in saved.arrays:
             learner.pending = TransitionBuffer.from_arrays(saved.arrays, prefix=PENDING)
         return learner
+
+
+def _dream(
+    controller: Controller,
+    dream: ModelPlant,
+    task: Task,
+    config: Phase2Config,
+    start: np.ndarray,
+    controller_seed: int,
+) -> bool:
+    """Whether a copy of ``controller``, its GA seeded with ``controller_seed``, succeeds in an
+    episode on ``dream`` from ``start`` (a job: all it needs comes in its arguments)."""
+    controller = copy.deepcopy(controller)
+    # in place: the GA's optimizers share the controller's generator
+    controller.rng.bit_generator.state = as_rng(controller_seed).bit_generator.state
+    record = run_episode(
+        controller,
+        dream,
+        task,
+        seconds=config.episode_seconds,
+        start=start,
+        until_decided=config.until_decided,
+    )
+    return bool(record.success)
 
 
 def _dreams(after: int, run: int, wins: int, interval: tuple[float, float]) -> dict:

@@ -19,6 +19,7 @@ from rompla.phases.closed_loop import ClosedLoopLearner, EpisodeCallback, Episod
 from rompla.phases.kipla import IterationRecord, KiPLA
 from rompla.phases.settings import Settings, derive_settings
 from rompla.plants.base import Plant
+from rompla.sweeps.executor import Executor
 from rompla.tasks.task import Task
 from rompla.viz.logger import Logger, NullLogger
 
@@ -214,6 +215,7 @@ def learn(
     logger: Logger | None = None,
     progress: bool = False,
     on_episode: EpisodeCallback | None = None,
+    executor: Executor | None = None,
 ) -> LearnResult:
     """RoMPLA from scratch (Fig. 3): phase 1, smoothing, phase 2; returns the controller.
 
@@ -231,6 +233,8 @@ def learn(
         progress: print progress bars.
         on_episode: called after every phase-2 episode with ``(learner, summary, record)``
             (e.g. a benchmark's learning curve).
+        executor: where phase 2's imagined episodes run (:class:`ClosedLoopLearner`'s
+            ``executor``; None: here, one after another); the result does not depend on it.
     """
     logger = logger or NullLogger()
     settings = settings or derive_settings(plant, task)
@@ -277,7 +281,7 @@ def learn(
 
     if resume_phase2:
         learner = ClosedLoopLearner.resume(
-            phase2_dir, plant, task, config=phase2, callback=callback
+            phase2_dir, plant, task, config=phase2, callback=callback, executor=executor
         )
         if bar is not None:
             bar.update(len(learner.history))
@@ -304,6 +308,7 @@ def learn(
             callback=callback,
             checkpoint_dir=phase2_dir,
             learned=kipla.data,
+            executor=executor,
         )
     try:
         learner.run()
