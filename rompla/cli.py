@@ -8,9 +8,14 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from rompla.plants.base import Plant
 
 __all__ = ["NOT_SOLVED", "main"]
 
@@ -236,42 +241,48 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     """Evaluate a learned controller under force noise."""
     from rompla.control.controller import load_controller
     from rompla.phases.episodes import evaluate
-    from rompla.plants.base import ProcessNoise
-    from rompla.plants.mujoco_plant import MujocoPlant
-    from rompla.tasks.registry import make
 
     controller = load_controller(args.run_dir).warm_up()
     name = controller.task.name
     mjcf = Path(args.run_dir) / PLANT_FILE
-
-    def make_plant(seed: int):
-        noise = ProcessNoise(force_std=args.noise)
-        if mjcf.is_file():
-            return MujocoPlant(mjcf, noise=noise, rng=seed)
-        if name.startswith("dmc:"):  # its goal may have come from a task file
-            from rompla.plants.dmc import suite_plant
-
-            return suite_plant(name, noise=noise, rng=seed)
-        return make(name, noise=noise, rng=seed)[0]
-
+    make_plant = partial(_noisy_plant, mjcf if mjcf.is_file() else None, name, args.noise)
     start_noise = None if args.start_noise == 0 else args.start_noise * controller.task.tolerance
     task = controller.task
     if args.start_box:
         task = task.with_start_box(*parse_start_box(args.start_box, task))
-    result = evaluate(
-        controller,
-        make_plant,
-        task,
-        episodes=args.episodes,
-        seconds=args.seconds,
-        start_noise=start_noise,
-        rng=args.seed,
-    )
+    with _executor(args) as executor:
+        result = evaluate(
+            controller,
+            make_plant,
+            task,
+            episodes=args.episodes,
+            seconds=args.seconds,
+            start_noise=start_noise,
+            rng=args.seed,
+            executor=executor,
+        )
     result = {"task": name, "noise": args.noise, **result}
     for key, value in result.items():
         print(f"{key:<20} {value}")
     _write_json(args.json, result)
     return 0
+
+
+def _noisy_plant(mjcf: Path | None, name: str, noise: float, seed: int) -> Plant:
+    """The plant of a run's task (of its MJCF copy, if it has one) under a force noise of std
+    ``noise``, seeded with ``seed``: ``rompla eval``'s episodes, one a job."""
+    from rompla.plants.base import ProcessNoise
+    from rompla.plants.mujoco_plant import MujocoPlant
+    from rompla.tasks.registry import make
+
+    force = ProcessNoise(force_std=noise)
+    if mjcf is not None:
+        return MujocoPlant(mjcf, noise=force, rng=seed)
+    if name.startswith("dmc:"):  # its goal may have come from a task file
+        from rompla.plants.dmc import suite_plant
+
+        return suite_plant(name, noise=force, rng=seed)
+    return make(name, noise=force, rng=seed)[0]
 
 
 def parse_start_box(items: Sequence[str], task) -> tuple[np.ndarray, np.ndarray]:
@@ -559,8 +570,14 @@ def build_parser() -> argparse.ArgumentParser:
         "task's start); default the task's own start box, or its start",
     )
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--workers",
+        type=int,
+        help="local processes the episodes run on (default: every core; the result is the "
+        "same for any number)",
+    )
     p.add_argument("--json", metavar="PATH", help="also write the result as JSON")
-    p.set_defaults(run=_cmd_eval)
+    p.set_defaults(run=_cmd_eval, ray=None)
 
     p = sub.add_parser("plot", help="PNG figures of a `rompla learn` run (needs matplotlib)")
     p.add_argument("run_dir", metavar="DIR", help="a `rompla learn` output folder")

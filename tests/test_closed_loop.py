@@ -16,12 +16,13 @@ from rompla.control.smoothing import make_reference
 from rompla.learning.data import TransitionBuffer
 from rompla.learning.model import LWPRModel, TrueModel
 from rompla.phases.closed_loop import ClosedLoopLearner, EpisodeSummary, Phase2Config
-from rompla.phases.episodes import evaluate
+from rompla.phases.episodes import evaluate, seeded_copy
 from rompla.phases.evidence import success_interval
 from rompla.phases.pipeline import learn, load_model
 from rompla.phases.settings import derive_settings
 from rompla.plants.base import ProcessNoise
 from rompla.plants.model_plant import ModelPlant
+from rompla.sweeps.executor import LocalExecutor
 
 TIMING = ("wall_s", "act_ms")
 
@@ -429,7 +430,13 @@ def test_evaluate_counts_successes():
         return _car_of_seed(seed)
 
     result = evaluate(
-        _PushRight(), make_plant, task, episodes=12, seconds=60.0, start_noise=[0.05, 0.0]
+        _PushRight(),
+        make_plant,
+        task,
+        episodes=12,
+        seconds=60.0,
+        start_noise=[0.05, 0.0],
+        rng=1,  # a draw of all three outcomes
     )
     outcome = np.array(seeds) % 3
     assert len(set(seeds)) == 12, "one fresh plant per episode"
@@ -442,29 +449,46 @@ def test_evaluate_counts_successes():
     assert np.isnan(result["mean_tracking_mse"])  # a controller without a reference
 
 
+def _noisy_car(seed):
+    return rompla.make("mountain-car", noise=ProcessNoise(force_std=0.05), rng=seed)[0]
+
+
 def test_evaluate_equals_the_mean_of_its_episodes(mountain_car_run):
-    """Oracle: the learned controller's episodes run one by one on the plants of the same seeds,
-    from a copy of the controller (its generator state included)."""
+    """Oracle: the learned controller's episodes run one by one on the plants of the seeds
+    evaluate draws, each from a copy of the controller seeded as its episode's; on a pool of
+    two processes the same."""
     out, _ = mountain_car_run
     controller = load_controller(out)
-    twin = copy.deepcopy(controller)
     _, task = rompla.make("mountain-car")
     seeds = []
 
-    def noisy_car(seed):
-        return rompla.make("mountain-car", noise=ProcessNoise(force_std=0.05), rng=seed)[0]
-
     def make_plant(seed):
         seeds.append(seed)
-        return noisy_car(seed)
+        return _noisy_car(seed)
 
-    result = evaluate(controller, make_plant, task, episodes=2, seconds=200.0)
-    records = [rompla.run_episode(twin, noisy_car(s), task, seconds=200.0) for s in seeds]
+    result = evaluate(controller, make_plant, task, episodes=2, seconds=200.0, rng=3)
+    drawn = np.random.default_rng(3).integers(2**31, size=(2, 3))  # plant, start, controller
+    assert seeds == list(drawn[:, 0])
+    records = [
+        rompla.run_episode(seeded_copy(controller, c), _noisy_car(p), task, seconds=200.0)
+        for p, _, c in drawn
+    ]
     mse = np.array([r.tracking_mse for r in records])
-    assert result["episodes"] == 2 and len(seeds) == 2 and np.all(np.isfinite(mse))
+    assert result["episodes"] == 2 and np.all(np.isfinite(mse))
     assert result["success_rate"] == pytest.approx(np.mean([r.success for r in records]))
     assert result["reached_goal_rate"] == pytest.approx(np.mean([r.reached_goal for r in records]))
     assert result["mean_tracking_mse"] == pytest.approx(mse.mean(), rel=1e-12)
+    pool = LocalExecutor(2)
+    try:
+        pooled = evaluate(
+            controller, _noisy_car, task, episodes=2, seconds=200.0, rng=3, executor=pool
+        )
+    finally:
+        pool.close()
+    timing = ("mean_act_ms", "start_s_median", "start_s_max")  # wall clock
+    assert {k: v for k, v in pooled.items() if k not in timing} == {
+        k: v for k, v in result.items() if k not in timing
+    }
 
 
 def test_bad_phase2_config():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -188,10 +189,10 @@ def test_a_suite_task_starts_in_the_suites_own_draw(cartpole) -> None:
 
 
 class _Recorder:
-    """A controller that pushes nothing and records the states it is reset in."""
+    """A controller that pushes nothing and records the states it is reset in (its copies
+    too: the record is the class's)."""
 
-    def __init__(self) -> None:
-        self.starts: list[np.ndarray] = []
+    starts: ClassVar[list[np.ndarray]] = []
 
     def reset(self, state: np.ndarray) -> None:
         self.starts.append(np.array(state))
@@ -203,11 +204,12 @@ class _Recorder:
 def test_evaluate_and_phase2_draw_starts_as_the_suite_does(cartpole) -> None:
     plant, task = cartpole
     recorder = _Recorder()
+    recorder.starts.clear()
     evaluate(recorder, lambda seed: plant, task, episodes=3, seconds=0.05, rng=5)
-    rng = np.random.default_rng(5)
-    for got in recorder.starts:
-        rng.integers(2**31)  # the plant's seed
-        expected = _suite_draw(int(rng.integers(2**31)))
+    seeds = np.random.default_rng(5).integers(2**31, size=(3, 3))  # plant, start, controller
+    assert len(recorder.starts) == 3
+    for got, (_, start_seed, _) in zip(recorder.starts, seeds, strict=True):
+        expected = _suite_draw(int(np.random.default_rng(start_seed).integers(2**31)))
         np.testing.assert_allclose(got, wrap_angles(expected, plant.periodic), atol=0)
     # phase 2 practises from the suite's draws, not from the one start phase 1 planned from
     controller = Controller.for_plant(new_model(plant, task), plant, task, rng=0)

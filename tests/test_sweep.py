@@ -17,7 +17,14 @@ import rompla
 from rompla.cli import main
 from rompla.control.galmpc import GALMPC
 from rompla.learning.model import LWPRModel, TrueModel
-from rompla.sweeps.executor import JobError, LocalExecutor, RayExecutor, map_jobs, run_jobs
+from rompla.sweeps.executor import (
+    JobError,
+    LocalExecutor,
+    RayExecutor,
+    in_order,
+    map_jobs,
+    run_jobs,
+)
 from rompla.sweeps.runner import learn_run, run_sweep
 from rompla.sweeps.spec import load_sweep
 
@@ -151,6 +158,31 @@ def test_a_job_submitted_to_a_broken_pool_is_lost_not_raised():
         assert executor.submit(sum, [1, 2]).result(timeout=120) == 3
     finally:
         executor.close()
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+def test_in_order_keeps_the_jobs_order_and_a_caller_that_stops_starts_no_more():
+    assert list(in_order(None, _square, [(2,), (3,)])) == [4, 9]
+    pool = LocalExecutor(2)
+    submitted = []
+
+    def jobs():
+        for i in range(100):
+            submitted.append(i)
+            yield (i,)
+
+    try:
+        assert list(in_order(pool, _square, [(i,) for i in range(6)])) == [i * i for i in range(6)]
+        for result in in_order(pool, _square, jobs()):
+            if result >= 4:  # the third
+                break
+        # three taken, and at most one ahead of them for the second worker
+        assert submitted == [0, 1, 2, 3]
+    finally:
+        pool.close()
 
 
 def _sleep_with_pid(pid_file: str) -> None:

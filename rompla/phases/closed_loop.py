@@ -22,11 +22,9 @@ environment's own draw) is practised from those draws.
 
 from __future__ import annotations
 
-import copy
 import math
 import os
 import time
-from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
@@ -45,11 +43,11 @@ from rompla.control.replanning import (
 from rompla.learning.data import TransitionBuffer, learn_transitions, run_transitions
 from rompla.learning.model import ForwardModel, LWPRModel, model_size
 from rompla.persistence import load_checkpoint, save_checkpoint
-from rompla.phases.episodes import EpisodeRecord, draw_start, run_episode
+from rompla.phases.episodes import EpisodeRecord, draw_start, run_episode, seeded_copy
 from rompla.phases.evidence import model_errors, success_interval
 from rompla.plants.base import Plant, ProcessNoise
 from rompla.plants.model_plant import ModelErrors, ModelPlant
-from rompla.sweeps.executor import Executor
+from rompla.sweeps.executor import Executor, in_order
 from rompla.tasks.task import Task
 from rompla.utils import as_rng
 
@@ -370,7 +368,7 @@ class ClosedLoopLearner:
             for _ in range(episodes)
         ]
         wins = run = 0
-        for success in self._dream_outcomes(self._dream_jobs(draws, errors, siblings)):
+        for success in in_order(self.executor, _dream, self._dream_jobs(draws, errors, siblings)):
             run += 1
             wins += success
             if allowed_failures is not None and run - wins > allowed_failures:
@@ -399,25 +397,6 @@ class ClosedLoopLearner:
                 start,
                 int(controller_seed),
             )
-
-    def _dream_outcomes(self, dreams: Iterator[tuple]) -> Iterator[bool]:
-        """Each dream's success in order, up to ``executor.workers`` of them running at once;
-        those still running when the caller stops are cancelled or left to end."""
-        if self.executor is None:
-            for args in dreams:
-                yield _dream(*args)
-            return
-        running: deque = deque()
-        try:
-            for args in dreams:
-                running.append(self.executor.submit(_dream, *args))
-                if len(running) >= self.executor.workers:
-                    yield running.popleft().result()
-            while running:
-                yield running.popleft().result()
-        finally:
-            for job in running:
-                job.cancel()
 
     def run(self) -> list[EpisodeSummary]:
         """Episodes until :attr:`solved` or ``config.max_episodes``."""
@@ -716,11 +695,8 @@ def _dream(
 ) -> bool:
     """Whether a copy of ``controller``, its GA seeded with ``controller_seed``, succeeds in an
     episode on ``dream`` from ``start`` (a job: all it needs comes in its arguments)."""
-    controller = copy.deepcopy(controller)
-    # in place: the GA's optimizers share the controller's generator
-    controller.rng.bit_generator.state = as_rng(controller_seed).bit_generator.state
     record = run_episode(
-        controller,
+        seeded_copy(controller, controller_seed),
         dream,
         task,
         seconds=config.episode_seconds,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -11,6 +12,7 @@ import numpy as np
 from rompla.control.controller import Controller
 from rompla.phases.evidence import success_interval
 from rompla.plants.base import Plant
+from rompla.sweeps.executor import Executor, in_order
 from rompla.tasks.task import Task
 from rompla.utils import as_rng, wrap_angles
 
@@ -165,19 +167,27 @@ def evaluate(
     seconds: float = 10.0,
     start_noise: np.ndarray | None = None,
     rng: np.random.Generator | int | None = 0,
+    executor: Executor | None = None,
 ) -> dict:
     """Success rate of ``controller`` over noisy episodes, learning nothing.
 
+    Each episode runs a copy of the controller (:func:`seeded_copy`) on a plant of its own;
+    every episode's seeds (its plant's, its start's, its controller copy's) are drawn first, in
+    order, so the result is the same wherever and however many at a time the episodes run.
+
     Args:
         controller: the controller (its model is not updated).
-        make_plant: ``seed -> plant`` with the noise to evaluate under.
+        make_plant: ``seed -> plant`` with the noise to evaluate under; with an ``executor``
+            it must pickle (a module-level function, or a ``functools.partial`` of one).
         task: the task; an episode succeeds when it reaches the goal region and then holds the
             pole (``run_episode``'s definition) without touching the rail.  Episodes start as
             the task says (:func:`draw_start`: its box, the plant's own draw, or its start).
         episodes: how many.
         seconds: episode length.
         start_noise: std of a Gaussian perturbation of the start state (nx,), or None.
-        rng: seeds the plants and the starts.
+        rng: seeds the plants, the starts and the controller's copies.
+        executor: where the episodes run, as many at once as it has workers (None: here,
+            one after another).
 
     Returns:
         ``success_rate``, ``success_interval`` (its Wilson 95 % interval, ``[low, high]``:
@@ -191,25 +201,12 @@ def evaluate(
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    rng = as_rng(rng)
-    results, act_s, steps, choices = [], 0.0, 0, []
-    for _ in range(episodes):
-        plant = make_plant(int(rng.integers(2**31)))
-        start = draw_start(task, plant, rng)
-        if start_noise is not None:
-            start = wrap_angles(
-                start + rng.normal(0.0, 1.0, start.shape) * start_noise, plant.periodic
-            )
-            start = np.clip(start, plant.state_low, plant.state_high)
-        t0 = time.perf_counter()
-        record = run_episode(controller, plant, task, seconds=seconds, start=start)
-        act_s += time.perf_counter() - t0
-        choice = getattr(controller, "last_start", None)
-        if getattr(controller, "replan", None) is not None and choice is not None:
-            choices.append((choice.kind, choice.plan_s, len(controller.episode_replans)))
-            act_s -= choice.plan_s
-        steps += len(record.actions)
-        results.append(record)
+    seeds = as_rng(rng).integers(2**31, size=(episodes, 3))
+    jobs = [(controller, make_plant, task, seconds, start_noise, *map(int, s)) for s in seeds]
+    results = list(in_order(executor, _evaluated, jobs))
+    choices = [r.choice for r in results if r.choice is not None]
+    act_s = sum(r.act_s for r in results)
+    steps = sum(r.steps for r in results)
     mse = [r.tracking_mse for r in results if np.isfinite(r.tracking_mse)]
     wins = sum(r.success for r in results)
     out = {
@@ -232,3 +229,63 @@ def evaluate(
             for k in out["start_kinds"]
         }
     return out
+
+
+def seeded_copy(controller: Controller, seed: int) -> Controller:
+    """A deep copy of ``controller`` whose GA draws from a generator seeded with ``seed`` (a
+    controller without a generator ``rng``: a plain copy)."""
+    twin = copy.deepcopy(controller)
+    rng = getattr(twin, "rng", None)
+    if isinstance(rng, np.random.Generator):
+        # in place: the GA's optimizers share the controller's generator
+        rng.bit_generator.state = as_rng(seed).bit_generator.state
+    return twin
+
+
+@dataclass(frozen=True)
+class _Outcome:
+    """What :func:`evaluate` keeps of an episode."""
+
+    success: bool
+    reached_goal: bool
+    tracking_mse: float
+    steps: int
+    act_s: float  # the control steps' wall clock, without a start's planning
+    choice: tuple[str, float, int] | None  # how it began, its planning s, its re-plans
+
+
+def _evaluated(
+    controller: Controller,
+    make_plant: Callable[[int], Plant],
+    task: Task,
+    seconds: float,
+    start_noise: np.ndarray | None,
+    plant_seed: int,
+    start_seed: int,
+    controller_seed: int,
+) -> _Outcome:
+    """One of :func:`evaluate`'s episodes (a job: all it needs comes in its arguments)."""
+    controller = seeded_copy(controller, controller_seed)
+    plant = make_plant(plant_seed)
+    rng = as_rng(start_seed)
+    start = draw_start(task, plant, rng)
+    if start_noise is not None:
+        start = wrap_angles(start + rng.normal(0.0, 1.0, start.shape) * start_noise, plant.periodic)
+        start = np.clip(start, plant.state_low, plant.state_high)
+    t0 = time.perf_counter()
+    record = run_episode(controller, plant, task, seconds=seconds, start=start)
+    act_s = time.perf_counter() - t0
+    choice = getattr(controller, "last_start", None)
+    if getattr(controller, "replan", None) is not None and choice is not None:
+        choice = (choice.kind, choice.plan_s, len(controller.episode_replans))
+        act_s -= choice[1]
+    else:
+        choice = None
+    return _Outcome(
+        bool(record.success),
+        bool(record.reached_goal),
+        float(record.tracking_mse),
+        len(record.actions),
+        act_s,
+        choice,
+    )

@@ -25,6 +25,7 @@ __all__ = [
     "JobError",
     "LocalExecutor",
     "RayExecutor",
+    "in_order",
     "make_executor",
     "map_jobs",
     "or_local",
@@ -178,6 +179,29 @@ def or_local(executor: Executor | None) -> Iterator[Executor]:
         yield local
     finally:
         local.close()
+
+
+def in_order(executor: Executor | None, fn: Callable, jobs: Iterable[tuple]) -> Iterator:
+    """``fn(*args)`` for each ``args`` of ``jobs``, in order: with ``executor``, up to its
+    ``workers`` jobs run at once, the next submitted as a result is taken; None runs each here
+    when its result is asked for.  A caller that stops early cancels the jobs not yet started
+    (those running end unheeded), so only ``jobs``' order decides what is returned.
+    """
+    if executor is None:
+        for args in jobs:
+            yield fn(*args)
+        return
+    running: deque[Future] = deque()
+    try:
+        for args in jobs:
+            running.append(executor.submit(fn, *args))
+            if len(running) >= executor.workers:
+                yield running.popleft().result()
+        while running:
+            yield running.popleft().result()
+    finally:
+        for job in running:
+            job.cancel()
 
 
 def map_jobs(
