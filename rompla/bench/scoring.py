@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import time
 
 import numpy as np
@@ -18,7 +19,7 @@ __all__ = ["TimedController", "score"]
 class TimedController:
     """A controller whose every ``act`` is timed (wall clock, s, in ``step_s``), with whether
     it was a step of a re-plan's lead (``lead``, :attr:`Controller.planning_ahead`);
-    everything else is the controller's own."""
+    everything else is the controller's own.  Its deep copies time into the same lists."""
 
     def __init__(self, controller: object) -> None:
         self.controller = controller
@@ -29,6 +30,12 @@ class TimedController:
         if name.startswith("__") or name == "controller":  # copy and pickle probe a
             raise AttributeError(name)  # half-built object (no controller yet) for these
         return getattr(self.controller, name)
+
+    def __deepcopy__(self, memo: dict) -> TimedController:
+        # evaluate runs a copy of the controller each episode: the copies time into these lists
+        twin = TimedController(copy.deepcopy(self.controller, memo))
+        twin.step_s, twin.lead = self.step_s, self.lead
+        return twin
 
     def reset(self, state: np.ndarray | None = None) -> None:
         self.controller.reset(state)
