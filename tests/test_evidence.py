@@ -202,19 +202,24 @@ def test_failures_then_one_success_do_not_stop_learning():
         Phase2Config(stable_after_failure=0)
 
 
-def test_a_success_whose_dreams_disagree_does_not_stop(car_phase2):
-    """The car reaches its flag for real, but the dreams add an error that brakes it (a
-    model that got the motor wrong): the rule does not pass, the run is not verified, and
-    the dreams end as soon as the rule cannot pass."""
-    learner = car_phase2(imagined_episodes=2, imagined_success=1.0, imagined_errors=True)
-    brake = ModelErrors(
+def _brake() -> ModelErrors:
+    """Errors that brake the car by 0.002 a step everywhere: stronger than its motor's 0.0015,
+    as if the model got the motor wrong."""
+    return ModelErrors(
         states=np.array([[-0.5, 0.0]]),
         actions=np.zeros((1, 1)),
         errors=np.array([[0.0, -0.002]]),
         weights=np.ones(2),
         action_weights=np.ones(1),
     )
-    learner.dream_errors = lambda: brake  # stronger than the motor's 0.0015 per step
+
+
+def test_a_success_whose_dreams_disagree_does_not_stop(car_phase2):
+    """The car reaches its flag for real, but the dreams add an error that brakes it (a
+    model that got the motor wrong): the rule does not pass, the run is not verified, and
+    the dreams end as soon as the rule cannot pass."""
+    learner = car_phase2(imagined_episodes=2, imagined_success=1.0, imagined_errors=True)
+    learner.dream_errors = _brake
     summary = learner.episode()
     assert summary.success  # for real
     assert (summary.imagined_wins, summary.imagined_run) == (0, 1)  # no failure allowed
@@ -293,14 +298,7 @@ def test_dreams_on_a_pool_of_processes_count_as_dreams_here(car_phase2):
     try:
         for learner in (here, pool):
             learner.episode()  # real transitions for the siblings
-        brake = ModelErrors(
-            states=np.array([[-0.5, 0.0]]),
-            actions=np.zeros((1, 1)),
-            errors=np.array([[0.0, -0.002]]),
-            weights=np.ones(2),
-            action_weights=np.ones(1),
-        )
-        for options in ({}, {"siblings": True}, {"errors": brake, "allowed_failures": 1}):
+        for options in ({}, {"siblings": True}, {"errors": _brake(), "allowed_failures": 1}):
             counts = [learner.imagine(3, **options) for learner in (here, pool)]
             assert counts[0] == counts[1], options
             assert here.rng.bit_generator.state == pool.rng.bit_generator.state

@@ -275,12 +275,10 @@ def _evaluated(
     t0 = time.perf_counter()
     record = run_episode(controller, plant, task, seconds=seconds, start=start)
     act_s = time.perf_counter() - t0
-    choice = getattr(controller, "last_start", None)
-    if getattr(controller, "replan", None) is not None and choice is not None:
-        choice = (choice.kind, choice.plan_s, len(controller.episode_replans))
-        act_s -= choice[1]
-    else:
-        choice = None
+    began, choice = getattr(controller, "last_start", None), None
+    if getattr(controller, "replan", None) is not None and began is not None:
+        choice = (began.kind, began.plan_s, len(controller.episode_replans))
+        act_s -= began.plan_s
     return _Outcome(
         bool(record.success),
         bool(record.reached_goal),
