@@ -1,8 +1,39 @@
+import fcntl
+import os
+from collections.abc import Callable
+from pathlib import Path
+
 import numba
 import numpy as np
 import pytest
 
 import rompla
+
+# Under pytest-xdist (the suite runs on every core) each worker is a process of its own.
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # A worker's share of the cores: numba's threads in two processes on two cores wait for
+    # each other, a parallel kernel slowing many times over.
+    if _WORKERS > 1:
+        numba.set_num_threads(max(1, numba.config.NUMBA_NUM_THREADS // _WORKERS))
+
+
+def _made_once(tmp_path_factory: pytest.TempPathFactory, name: str, make: Callable) -> Path:
+    """The folder ``name`` of this test session, filled by ``make(folder)`` once: by the first
+    of xdist's workers to ask, the others waiting for it (one process: by it)."""
+    root = tmp_path_factory.getbasetemp()
+    if _WORKERS > 1:
+        root = root.parent  # the workers' base folders are siblings
+    folder, done = root / name, root / f"{name}.done"
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.is_file():
+            folder.mkdir(exist_ok=True)
+            make(folder)
+            done.touch()
+    return folder
 
 
 @pytest.fixture
@@ -48,10 +79,11 @@ def mountain_car_learned(tmp_path_factory):
     by the tests of its outputs, its recording and its controller."""
     from rompla.cli import main
 
-    out = tmp_path_factory.mktemp("mountain-car")
-    args = ["learn", "mountain-car", "--seed", "0", "--out", str(out), "--quiet"]
-    assert main([*args, "--record", str(out / "run.rrd")]) == 0
-    return out
+    def make(out: Path) -> None:
+        args = ["learn", "mountain-car", "--seed", "0", "--out", str(out), "--quiet"]
+        assert main([*args, "--record", str(out / "run.rrd")]) == 0
+
+    return _made_once(tmp_path_factory, "mountain-car", make)
 
 
 @pytest.fixture
