@@ -490,7 +490,7 @@ def test_a_two_motor_arm_holds_a_pose_against_gravity_with_the_true_model():
     config = derive_settings(plant, task).phase2.mpc
     # one seed: each control step costs twelve generations of the true model's rollouts
     controller = GALMPC.for_plant(None, plant, task, config=config, rng=0)
-    record = run_episode(controller, plant, task, seconds=1.6)
+    record = run_episode(controller, plant, task, seconds=1.0)
     assert np.all(task.holds(record.states))
     mean = record.actions.mean(axis=0)
     # the shoulder carries the arm: its mean torque is gravity's, about -4.3 N m

@@ -186,7 +186,10 @@ def test_in_order_keeps_the_jobs_order_and_a_caller_that_stops_starts_no_more():
 
 
 def _sleep_with_pid(pid_file: str) -> None:
-    Path(pid_file).write_text(str(os.getpid()))
+    # Written whole under another name, then renamed: the test waits for the file to exist.
+    written = Path(pid_file).with_suffix(".part")
+    written.write_text(str(os.getpid()))
+    written.rename(pid_file)
     time.sleep(600)
 
 
