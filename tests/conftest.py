@@ -1,11 +1,12 @@
-import fcntl
 import os
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 
 import numba
 import numpy as np
 import pytest
+from filelock import FileLock
 
 import rompla
 
@@ -27,10 +28,10 @@ def _made_once(tmp_path_factory: pytest.TempPathFactory, name: str, make: Callab
     if _WORKERS > 1:
         root = root.parent  # the workers' base folders are siblings
     folder, done = root / name, root / f"{name}.done"
-    with open(root / f"{name}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    with FileLock(root / f"{name}.lock"):
         if not done.is_file():
-            folder.mkdir(exist_ok=True)
+            shutil.rmtree(folder, ignore_errors=True)  # what a worker that failed left
+            folder.mkdir()
             make(folder)
             done.touch()
     return folder
