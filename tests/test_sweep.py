@@ -17,6 +17,7 @@ import rompla
 from rompla.cli import main
 from rompla.control.galmpc import GALMPC
 from rompla.learning.model import LWPRModel, TrueModel
+from rompla.persistence import write_json
 from rompla.sweeps.executor import (
     JobError,
     LocalExecutor,
@@ -186,10 +187,8 @@ def test_in_order_keeps_the_jobs_order_and_a_caller_that_stops_starts_no_more():
 
 
 def _sleep_with_pid(pid_file: str) -> None:
-    # Written whole under another name, then renamed: the test waits for the file to exist.
-    written = Path(pid_file).with_suffix(".part")
-    written.write_text(str(os.getpid()))
-    written.rename(pid_file)
+    # Atomically: the test reads the file as soon as it exists.
+    write_json(pid_file, {"pid": os.getpid()})
     time.sleep(600)
 
 
@@ -220,7 +219,7 @@ def test_a_terminated_command_ends_its_running_workers(tmp_path):
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(60)  # interrupted by the signal
     assert exited.value.code == 128 + signal.SIGTERM
-    worker = int(pid_file.read_text())
+    worker = json.loads(pid_file.read_text())["pid"]
     deadline = time.monotonic() + 30
     while not _ended(worker) and time.monotonic() < deadline:
         time.sleep(0.05)
