@@ -236,6 +236,35 @@ def test_a_stop_is_decided_on_the_tasks_own_hold():
     assert not learner.solved
 
 
+def test_without_full_hold_stop_the_short_successes_stop_and_the_dreams_judge_the_whole_hold():
+    """Oracle: the idle pole of :func:`_near_upright` holds for the success hold and falls
+    before the episode's end.  Without ``full_hold_stop`` a real success of the short hold
+    is the stop rule's; its dreams, in the true model, run the task's hold to the end, see the
+    fall, and refuse it."""
+    plant, task, _, fall = _near_upright()
+    task = task.with_start_box(task.start, task.start)  # its stop rule: no divergence
+    short = _idle_config(plant, fall, stable_episodes=1, full_hold_stop=False)
+    learner = ClosedLoopLearner(plant, task, _Idle(LWPRModel.for_task(plant, task)), config=short)
+    learner.run()
+    assert learner.solved and [e.steps for e in learner.history] == [fall - 10]
+    assert not learner.history[0].full_hold
+    # the rule of the task's own hold judges the same first episode on it, to the end
+    whole = ClosedLoopLearner(
+        plant,
+        task,
+        _Idle(LWPRModel.for_task(plant, task)),
+        config=replace(short, full_hold_stop=True),
+    )
+    whole.run()
+    assert whole.solved and [e.steps for e in whole.history] == [fall - 5]
+    dreamt = replace(short, episode_seconds=3.0, imagined_episodes=2, max_episodes=2)
+    model = TrueModel.of_plant(plant)
+    learner = ClosedLoopLearner(plant, task, _Idle(model), config=dreamt, rng=0)
+    learner.run()
+    assert [e.success for e in learner.history] == [True, True]
+    assert [e.imagined_wins for e in learner.history] == [0, 0] and not learner.solved
+
+
 def test_phase2_replays_what_the_model_learned_before(tmp_path):
     """The transitions a model learned before phase 2 are replayed with phase 2's: after one
     episode the model has seen them once, the episode's once, then both ``replay_passes``

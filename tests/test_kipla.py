@@ -73,6 +73,28 @@ def test_a_plan_that_execution_does_not_follow_is_no_success():
     assert not record.success and record.divergence > kipla.config.match_tolerance
 
 
+def test_an_execution_stops_once_it_has_diverged_beyond_matching():
+    """The weaker car cannot follow the stronger car's plan: with ``stop_diverged`` the run
+    stops at the first state beyond the bound, the run before it within, and the model
+    learns exactly what ran."""
+    plant, task = rompla.make("mountain-car")
+    model = TrueModel.of_plant(MountainCarPlant(MountainCarParams(power=0.003)))
+    whole = KiPLA(plant, task, model, config=_config(max_iterations=1), rng=2).iteration()
+    kipla = KiPLA(plant, task, model, config=_config(max_iterations=1, stop_diverged=1.0), rng=2)
+    record = kipla.iteration()
+    plan, run = kipla.last_plan, kipla.last_execution
+    assert record.plan_steps == whole.plan_steps  # the same plan, by the same seed
+    assert record.executed_steps < record.plan_steps
+    gaps = task.distance(run.states, plan.states[: len(run.states)])
+    bound = kipla.config.match_tolerance
+    assert gaps[-1] > bound and np.all(gaps[:-1] <= bound)
+    assert record.divergence == pytest.approx(gaps[-1]) and not record.success
+    assert record.real_interaction_s == pytest.approx(record.executed_steps * plant.dt)
+    assert len(kipla.data) == record.executed_steps
+    with pytest.raises(ValueError, match="stop_diverged"):
+        KiPLAConfig(stop_diverged=0.5)
+
+
 def test_a_matched_execution_that_stops_short_of_the_goal_is_finished_from_where_it_ended():
     """A model of a slightly stronger car plans to the flag; the real car follows the plan
     closely but stops short of it.  Finishing plans on from there, and the plant goes on."""

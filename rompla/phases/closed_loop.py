@@ -75,8 +75,12 @@ class Phase2Config:
             :attr:`~rompla.tasks.task.Hold.seconds`, or to the episode's end).  A success is
             then judged over that hold; :func:`~rompla.phases.episodes.evaluate` still judges
             the task's.  Balancing a pole the controller already holds teaches the model little.
-            The episode after ``stable_episodes - 1`` successes in a row is judged on the
-            task's own hold, and the stop rule's last success must be such an episode.
+            With ``full_hold_stop``, the episode after ``stable_episodes - 1`` successes in a
+            row is judged on the task's own hold, and the stop rule's last success must be
+            such an episode.
+        full_hold_stop: see ``success_hold``; False: every learning episode is judged on
+            ``success_hold``, the stop rule's too, and only its imagined episodes (on the
+            task's own hold) show the whole hold.
         stable_episodes: learning ends after this many consecutive successful episodes whose
             tracking MSE is stable: each within ``mse_rtol * mean + mse_atol`` of their mean.
             With a start box, successes none of which diverged
@@ -137,6 +141,7 @@ class Phase2Config:
     episode_seconds: float = 10.0
     until_decided: bool = False
     success_hold: float | None = None
+    full_hold_stop: bool = True
     stable_episodes: int = 3
     stable_after_failure: int | None = None
     verify_frozen: bool = False
@@ -329,7 +334,7 @@ class ClosedLoopLearner:
             return False
         if self.config.verify_frozen and len(self.history) - self.model_episode < k:
             return False  # not all of them ran the model as it is
-        if not recent[-1].full_hold:
+        if self.config.full_hold_stop and not recent[-1].full_hold:
             return False  # a stop is decided on the task's own hold
         if self.task.has_start_box:
             return not any(e.diverged for e in recent)
@@ -532,14 +537,15 @@ class ClosedLoopLearner:
                 summary.sibling_run, summary.sibling_wins = run, wins
 
     def _episode_task(self) -> Task:
-        """The task the next episode is judged by: the learning task, but the task itself once
-        the successes in a row (on the model as it is, with ``verify_frozen``) are one short of
-        ``stable_episodes``, so that a stop is decided on the task's own hold."""
+        """The task the next episode is judged by: the learning task, but (``full_hold_stop``)
+        the task itself once the successes in a row (on the model as it is, with
+        ``verify_frozen``) are one short of those the stop rule asks for, so that a stop is
+        decided on the task's own hold."""
         if self.config.verify_frozen:
             streak = len(self.history) - self.model_episode
         else:
             streak = self.history[-1].successes_in_a_row if self.history else 0
-        if streak >= self.required_in_a_row() - 1:
+        if self.config.full_hold_stop and streak >= self.required_in_a_row() - 1:
             return self.task
         return self.learning_task
 

@@ -82,6 +82,9 @@ class KiPLAConfig:
             linearisation (:class:`~rompla.control.tracking.PlanTracker`), which keeps a
             system that amplifies small errors near its plan.
         tracking: the feedback's options.
+        stop_diverged: an execution stops once a state is farther from its planned one than
+            this many match tolerances (None: it runs to the plan's end, as the paper's).
+            At 1 it stops once it can no longer match; what it ran still teaches the model.
         planner: Blind-RRT options.
     """
 
@@ -94,6 +97,7 @@ class KiPLAConfig:
     finishes: int = 0
     execution: str = "open_loop"
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    stop_diverged: float | None = None
     planner: BlindRRTConfig = field(default_factory=BlindRRTConfig)
 
     def __post_init__(self) -> None:
@@ -113,6 +117,8 @@ class KiPLAConfig:
             )
         if self.execution not in EXECUTIONS:
             raise ValueError(f"execution must be one of {EXECUTIONS}, got {self.execution!r}")
+        if self.stop_diverged is not None and not self.stop_diverged >= 1:
+            raise ValueError(f"stop_diverged must be >= 1 or None, got {self.stop_diverged!r}")
         if not 0 < self.plan_goal_scale <= 1:
             raise ValueError(f"plan_goal_scale must be in (0, 1], got {self.plan_goal_scale}")
 
@@ -131,24 +137,38 @@ class Execution:
         return len(self.actions)
 
 
+StopRule = Callable[[int, np.ndarray], bool]
+
+
 def execute_open_loop(
-    plant: Plant, start: np.ndarray, actions: np.ndarray, *, reset: bool = True
+    plant: Plant,
+    start: np.ndarray,
+    actions: np.ndarray,
+    *,
+    reset: bool = True,
+    stop: StopRule | None = None,
 ) -> Execution:
-    """Apply ``actions`` (T, nu) from ``start`` until they end, the plant becomes invalid or
-    it ends the run by itself (``plant.ended``, e.g. an environment terminated at its goal).
+    """Apply ``actions`` (T, nu) from ``start`` until they end, the plant becomes invalid, it
+    ends the run by itself (``plant.ended``, e.g. an environment terminated at its goal) or
+    ``stop(t, state)`` is true of the state after ``t + 1`` actions.
 
     With ``reset=False`` the plant goes on from where it stands, ``start`` being the state it
     last reported."""
     actions = np.asarray(actions)
-    return _execute(plant, start, len(actions), lambda t, _: actions[t], reset=reset)
+    return _execute(plant, start, len(actions), lambda t, _: actions[t], reset=reset, stop=stop)
 
 
 def execute_tracked(
-    plant: Plant, start: np.ndarray, tracker: PlanTracker, *, reset: bool = True
+    plant: Plant,
+    start: np.ndarray,
+    tracker: PlanTracker,
+    *,
+    reset: bool = True,
+    stop: StopRule | None = None,
 ) -> Execution:
     """Run ``tracker``'s feedback around its plan from ``start``, ending as
     :func:`execute_open_loop` does; the execution holds the actions applied."""
-    return _execute(plant, start, len(tracker), tracker.action, reset=reset)
+    return _execute(plant, start, len(tracker), tracker.action, reset=reset, stop=stop)
 
 
 def _execute(
@@ -158,6 +178,7 @@ def _execute(
     policy: Callable[[int, np.ndarray], np.ndarray],
     *,
     reset: bool,
+    stop: StopRule | None,
 ) -> Execution:
     states = [plant.reset(start) if reset else np.asarray(start, dtype=float)]
     actions: list[np.ndarray] = []
@@ -167,6 +188,8 @@ def _execute(
         state, valid = plant.step(actions[-1])
         states.append(state)
         if not valid or getattr(plant, "ended", False):
+            break
+        if stop is not None and stop(t, state):
             break
     actions_array = np.array(actions).reshape(len(actions), plant.action_dim)
     return Execution(np.array(states), actions_array, valid)
@@ -311,8 +334,9 @@ class KiPLA:
         return min(plans, key=self._plan_rank)
 
     def _execute(self, plan: PlanResult, start: np.ndarray, *, reset: bool = True) -> Execution:
+        stop = self._stop_rule(plan)
         if self.config.execution == "open_loop":
-            return execute_open_loop(self.plant, start, plan.actions, reset=reset)
+            return execute_open_loop(self.plant, start, plan.actions, reset=reset, stop=stop)
         tracker = PlanTracker(
             fast_predictions(self.model),
             plan.states,
@@ -322,7 +346,19 @@ class KiPLA:
             action_high=self.plant.action_high,
             config=self.config.tracking,
         )
-        return execute_tracked(self.plant, start, tracker, reset=reset)
+        return execute_tracked(self.plant, start, tracker, reset=reset, stop=stop)
+
+    def _stop_rule(self, plan: PlanResult) -> StopRule | None:
+        """``config.stop_diverged`` as a test of the state after ``t + 1`` of ``plan``'s
+        actions."""
+        if self.config.stop_diverged is None:
+            return None
+        bound = self.config.stop_diverged * self.config.match_tolerance
+
+        def diverged(t: int, state: np.ndarray) -> bool:
+            return bool(self.task.distance(state, plan.states[t + 1]) > bound)
+
+        return diverged
 
     def _finishable(self, plan: PlanResult, execution: Execution) -> bool:
         """Whether ``execution`` matched ``plan`` to the goal but ended outside the region,
@@ -336,11 +372,13 @@ class KiPLA:
 
     def _divergence(self, plan: PlanResult, execution: Execution) -> float:
         """The largest task distance between planned and executed states; inf for a run that
-        ended early, which cannot match its plan."""
+        ended early within the match tolerance (it left the valid region, or the plant ended
+        it), which cannot match its plan either."""
         k = len(execution.states)
-        if k < len(plan.states):
+        largest = float(np.max(self.task.distance(execution.states, plan.states[:k])))
+        if k < len(plan.states) and largest <= self.config.match_tolerance:
             return float("inf")
-        return float(np.max(self.task.distance(execution.states, plan.states[:k])))
+        return largest
 
     def _plan_rank(self, plan: PlanResult) -> tuple[int, float, float]:
         """Sort key of plans: those reaching the goal first, in ``config.plan_selection``'s
