@@ -68,6 +68,9 @@ def test_derived_time_scale_and_noise_follow_the_plant_and_task():
     assert s.phase2.episode_seconds == task.horizon
     slow = derive_settings(plant, replace(task, horizon=40.0))
     assert slow.kipla.planner.hold_steps == 20
+    # a learning success holds three tenths of the horizon; the dreams judge the task's hold
+    assert (s.phase2.success_hold, slow.phase2.success_hold) == pytest.approx((3.0, 12.0))
+    assert s.phase2.until_decided and not s.phase2.full_hold_stop
     car, car_task = rompla.make("mountain-car")  # dt 1 s, horizon 400 s, action ±1
     c = derive_settings(car, car_task)
     assert c.kipla.planner.hold_steps == 4 and c.phase2.learning_noise == pytest.approx(0.1)

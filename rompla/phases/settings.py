@@ -13,7 +13,9 @@ Its rules, each in a sentence (the findings behind them are in ``docs/design-not
 - GAL-MPC's GA, warm-started from step to step, runs thirty generations per held action and
   per action dimension (six a control step on the paper's cart-pole, three at dm_control's
   10 ms periods);
-- a phase-2 episode ends once its outcome is decided (the hold broke, or it passed);
+- a phase-2 episode ends once its outcome is decided (the hold broke, or it passed); a learning
+  episode's hold lasts three tenths of the task's horizon, and only the stop rule's imagined
+  episodes judge the task's own;
 - angles enter the model as their sine and cosine where the MJCF says only the rotation acts;
 - phase 2 stops after a real success (three in a row once an episode failed) that twenty noisy
   episodes in the learned model, its local bias added, and twenty in sibling models confirm;
@@ -58,6 +60,7 @@ __all__ = ["Settings", "derive_settings", "load_settings"]
 
 # Fractions behind the derived settings (see the module docstring).
 HOLD_FRACTION_OF_HORIZON = 0.01
+SUCCESS_HOLD_FRACTION_OF_HORIZON = 0.3
 NOISE_FRACTION_OF_ACTION = 0.1
 NODES_PER_HOLD = 40
 ITERATIONS_PER_INPUT = 30
@@ -172,6 +175,10 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             max_episodes=EPISODES_PER_INPUT * inputs,
             episode_seconds=task.horizon,
             until_decided=True,
+            # Balancing a pole the controller already holds teaches the model little: a
+            # learning success holds for part of the horizon, and the dreams see the rest.
+            success_hold=SUCCESS_HOLD_FRACTION_OF_HORIZON * task.horizon,
+            full_hold_stop=False,
             # One real success, confirmed by noisy episodes imagined in the learned model,
             # costs one episode of interaction where three stable successes cost three.
             stable_episodes=1,
