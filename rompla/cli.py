@@ -373,8 +373,28 @@ def _sigterm_exits():
     previous = signal.signal(signal.SIGTERM, handler)
     try:
         yield
+    except SystemError as err:
+        interruption = _interruption(err)
+        if interruption is None:
+            raise
+        raise interruption from None
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _interruption(err: BaseException) -> SystemExit | KeyboardInterrupt | None:
+    """The SystemExit or KeyboardInterrupt behind ``err``, if any.
+
+    A signal handled while a compiled kernel is calling back into Python (numba unpickles
+    constants that way) raises in that callback, and numba reports it as a SystemError caused
+    by the interruption."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, (SystemExit, KeyboardInterrupt)):
+            return err
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return None
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:

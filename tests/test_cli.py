@@ -73,3 +73,27 @@ def test_console_script_runs():
         [sys.executable, "-m", "rompla.cli", "tasks"], capture_output=True, text=True, check=True
     )
     assert "cartpole-swingup" in done.stdout and "mountain-car" in done.stdout
+
+
+@pytest.mark.parametrize("interruption", [SystemExit(143), KeyboardInterrupt()])
+def test_an_interruption_inside_a_compiled_kernel_ends_the_command_as_itself(interruption):
+    """A signal handled while numba calls back into Python reaches the command as a
+    SystemError caused by the interruption; the command ends as the interruption does (143
+    for SIGTERM), and any other SystemError still propagates."""
+    from rompla.cli import _sigterm_exits
+
+    def kernel() -> None:
+        try:
+            raise interruption
+        except BaseException as err:
+            raise SystemError("CPUDispatcher returned a result with an exception set") from err
+
+    with pytest.raises(type(interruption)) as ended:
+        with _sigterm_exits():
+            kernel()
+    assert ended.value is interruption
+    if isinstance(interruption, SystemExit):
+        assert ended.value.code == 143
+    with pytest.raises(SystemError, match="a real one"):
+        with _sigterm_exits():
+            raise SystemError("a real one")
