@@ -362,7 +362,9 @@ def _executor(args: argparse.Namespace):
 @contextlib.contextmanager
 def _sigterm_exits():
     """SIGTERM raises SystemExit(143), so that a terminated command ends as an interrupted one
-    does: its workers stopped, its files closed (the default handler kills this process alone)."""
+    does: its workers stopped, its files closed (the default handler kills this process alone).
+    An interruption that numba reported as a SystemError (:func:`_interruption`) is raised as
+    itself."""
 
     def handler(signum: int, frame: object) -> None:
         raise SystemExit(128 + signum)
