@@ -16,7 +16,7 @@ from rompla.control.smoothing import smooth
 from rompla.learning.lwpr import LWPR
 from rompla.learning.model import ForwardModel, LWPRModel, ModelStructure, TrueModel
 from rompla.phases.closed_loop import ClosedLoopLearner, Phase2Config
-from rompla.phases.episodes import evaluate, run_episode
+from rompla.phases.episodes import evaluate, hold_spread, run_episode
 from rompla.phases.evidence import model_errors, success_interval
 from rompla.phases.kipla import KiPLA, KiPLAConfig
 from rompla.phases.pipeline import learn, learn_phase1, load_model, new_model
@@ -72,6 +72,7 @@ __all__ = [
     "cartpole_rate",
     "derive_settings",
     "evaluate",
+    "hold_spread",
     "learn",
     "learn_phase1",
     "load_controller",

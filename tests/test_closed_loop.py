@@ -16,7 +16,7 @@ from rompla.control.smoothing import make_reference
 from rompla.learning.data import TransitionBuffer
 from rompla.learning.model import LWPRModel, TrueModel
 from rompla.phases.closed_loop import ClosedLoopLearner, EpisodeSummary, Phase2Config
-from rompla.phases.episodes import evaluate, seeded_copy
+from rompla.phases.episodes import EpisodeRecord, evaluate, hold_spread, seeded_copy
 from rompla.phases.evidence import success_interval
 from rompla.phases.pipeline import learn, load_model
 from rompla.phases.settings import derive_settings
@@ -263,6 +263,96 @@ def test_without_full_hold_stop_the_short_successes_stop_and_the_dreams_judge_th
     learner.run()
     assert [e.success for e in learner.history] == [True, True]
     assert [e.imagined_wins for e in learner.history] == [0, 0] and not learner.solved
+
+
+def test_hold_spread_is_the_rms_of_the_held_distance_over_its_bound_from_the_goals_entry():
+    """Oracle by hand: the cart-pole's pole angle enters the goal at the third state and then
+    sits at known angles; the spread is the RMS of those over 1.5 tolerances, cut after
+    ``seconds``; NaN without an entry or a held dimension."""
+    _, task = rompla.make("cartpole-swingup")
+    theta = task.state_names.index("theta")
+    bound = task.hold.scale * task.tolerance[theta]
+    angles = np.array([3.0, 1.0, 0.1, -0.2, 0.28, 0.05])  # held (< 0.3) after the entry
+    states = np.zeros((len(angles), task.state_dim))
+    states[:, theta] = angles
+    steps = len(angles) - 1
+    record = EpisodeRecord(
+        times=0.1 * np.arange(len(angles)),
+        states=states,
+        actions=np.zeros((steps, 1)),
+        reference_indices=np.full(steps, -1),
+        reference_states=np.full((steps, task.state_dim), np.nan),
+        tracking_mse=np.nan,
+        reached_goal=True,
+        balanced=True,
+        valid=True,
+        success=True,
+    )
+    assert task.is_goal(states)[:3].tolist() == [False, False, True]
+    expected = np.sqrt(np.mean((angles[2:] / bound) ** 2))
+    assert hold_spread(record, task) == pytest.approx(expected, rel=1e-12)
+    assert hold_spread(record, task, 0.1) == pytest.approx(
+        np.sqrt(np.mean((angles[2:4] / bound) ** 2))
+    )
+    assert hold_spread(record, task, 99.0) == pytest.approx(expected, rel=1e-12)
+    assert np.isnan(hold_spread(replace(record, states=states[:2]), task))
+    assert np.isnan(hold_spread(record, replace(task, hold=rompla.Hold(()))))
+    with pytest.raises(ValueError, match="seconds"):
+        hold_spread(record, task, 0.0)
+
+
+def _paced(model, rate):
+    """``model`` with every state moving at ``rate`` times its speed."""
+    return TrueModel(
+        lambda s, a: s + rate * (model.transition(s, a) - s),
+        state_dim=model.state_dim,
+        action_dim=model.action_dim,
+        dt=model.dt,
+        periodic=model.periodic,
+    )
+
+
+def test_the_calibrated_stop_wants_the_model_to_hold_no_tighter_than_the_real_success():
+    """Oracle: the idle pole of :func:`_near_upright` leans off upright in its true model as
+    it does for real, so a dream's hold spreads as the real success's did.  In a model where it
+    moves a little faster it leans further: the first calibration episode holds wider and the
+    rule stops.  In one where it moves at half the rate it leans less: every dream succeeds,
+    and only the calibration refuses the stop, after running all its episodes."""
+    plant, task, _, fall = _near_upright()
+    task = task.with_start_box(task.start, task.start)  # its stop rule: no divergence
+    config = _idle_config(
+        plant, fall, stable_episodes=1, full_hold_stop=False, imagined_episodes=3,
+        imagined_success=1.0, max_episodes=1,
+    )  # fmt: skip
+
+    def stopped(model, **options):
+        learner = ClosedLoopLearner(
+            plant, task, _Idle(model), config=replace(config, **options), rng=0
+        )
+        (summary,) = learner.run()
+        assert summary.success and summary.imagined_wins == 3
+        return learner, summary
+
+    true = TrueModel.of_plant(plant)
+    learner, summary = stopped(true, imagined_calibration=True)
+    window = (fall - 10) * plant.dt
+    assert summary.hold_spread == pytest.approx(
+        hold_spread(learner.last_record, task, window), rel=1e-12
+    )
+    assert 0 < summary.hold_spread < 1
+    assert summary.calibration_spread == pytest.approx(summary.hold_spread, rel=1e-6)
+    learner, summary = stopped(_paced(true, 1.02), imagined_calibration=True)
+    assert summary.calibration_spread > summary.hold_spread
+    assert (summary.calibration_run, summary.calibration_wins) == (1, 1) and learner.solved
+    calibration = learner.evidence()["calibration"]
+    assert calibration["real_hold_spread"] == summary.hold_spread
+    assert calibration["widest_hold_spread"] == summary.calibration_spread
+    learner, summary = stopped(_paced(true, 0.5), imagined_calibration=True)
+    assert summary.calibration_spread < 0.9 * summary.hold_spread
+    assert (summary.calibration_run, summary.calibration_wins) == (3, 3)
+    assert not learner.solved and learner.verdict == "not verified"
+    learner, summary = stopped(_paced(true, 0.5))
+    assert learner.solved and summary.calibration_run == 0  # the uncalibrated rule vouches
 
 
 def test_phase2_replays_what_the_model_learned_before(tmp_path):
@@ -682,13 +772,15 @@ def test_imagined_episodes_are_the_controllers_episodes_in_the_model(mountain_ca
     seen = controller.model.n_samples_seen
     # a model that learned the car reaches the flag in its dreams as the car does for real
     real = rompla.run_episode(controller, plant, task, seconds=200.0, until_decided=True)
-    assert real.success and learner.imagine(2) == (2, 2)
+    dreams = learner.imagine(2)
+    assert real.success and (dreams.successes, dreams.episodes) == (2, 2)
     assert controller.model.n_samples_seen == seen and not learner.history  # nothing learned
     # a car without a motor never leaves the valley, whatever the controller does
     stalled = rompla.MountainCarPlant(rompla.MountainCarParams(power=0.0))
     controller.model = TrueModel.of_plant(stalled)
     learner.config = replace(config, episode_seconds=20.0)
-    assert learner.imagine(1) == (0, 1)
+    dreams = learner.imagine(1)
+    assert (dreams.successes, dreams.episodes, dreams.widest_spread) == (0, 1, None)
 
 
 @pytest.mark.parametrize("verify_frozen", [False, True])

@@ -136,6 +136,14 @@ def test_a_phase2_failure_says_why():
     assert why(result, None).endswith(
         "in the model at most 50 % of the noisy episodes did (a stop needs 95 %)"
     )
+    # robust in the model, but the model held tighter than the real success did
+    learner.history[0].hold_spread, learner.history[0].calibration_spread = 0.5, 0.25
+    learner.history[0].calibration_run = learner.history[0].calibration_wins = 20
+    assert why(result, None).endswith(
+        "after 1 of them the noisy episodes in the model passed, but the model held tighter than "
+        "the real system: none of its episodes held as wide as the real success (last 0.25 "
+        "against 0.50)"
+    )
 
 
 def test_feasibility_is_decided_by_the_node_budget_not_the_clock(monkeypatch):

@@ -55,6 +55,8 @@ def test_rrd_holds_the_papers_figures(recorded_run):
     # the stop rule's count per episode, and the decision once, when learning stopped
     assert rows["/phase2/successes_in_a_row"] == episodes
     assert rows["/phase2/pending_steps"] == episodes
+    held = json.loads((out / "phase2.json").read_text())["per_episode"]
+    assert rows.get("/phase2/hold_spread", 0) == sum(e["hold_spread"] is not None for e in held)
     solved = json.loads((out / "phase2.json").read_text())["success"]
     assert rows.get("/phase2/stop", 0) == (1 if solved else 0)
     assert rows["/plant/state/position"] > 10 and rows["/plant/action/force"] > 10

@@ -157,6 +157,15 @@ def why(result: LearnResult, eval_success: float | None) -> str:
         won = f"phase 2: {sum(e.success for e in episodes)} of {len(episodes)} episodes succeeded"
         imagined = [e.imagined_success for e in episodes if e.imagined_success is not None]
         siblings = [e.sibling_wins / e.sibling_run for e in episodes if e.sibling_run]
+        calibrated = [e for e in episodes if e.calibration_run]
+        if calibrated:
+            last = calibrated[-1]
+            return (
+                f"{won}; after {len(calibrated)} of them the noisy episodes in the model passed, "
+                "but the model held tighter than the real system: none of its episodes held as "
+                f"wide as the real success (last {last.calibration_spread:.2f} against "
+                f"{last.hold_spread:.2f})"
+            )
         if siblings and max(imagined) >= config.imagined_success:
             return (
                 f"{won}; in sibling models at most {100 * max(siblings):.0f} % of the noisy "

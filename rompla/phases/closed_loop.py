@@ -43,7 +43,13 @@ from rompla.control.replanning import (
 from rompla.learning.data import TransitionBuffer, learn_transitions, run_transitions
 from rompla.learning.model import ForwardModel, LWPRModel, model_size
 from rompla.persistence import load_checkpoint, save_checkpoint
-from rompla.phases.episodes import EpisodeRecord, draw_start, run_episode, seeded_copy
+from rompla.phases.episodes import (
+    EpisodeRecord,
+    draw_start,
+    hold_spread,
+    run_episode,
+    seeded_copy,
+)
 from rompla.phases.evidence import model_errors, success_interval
 from rompla.plants.base import Plant, ProcessNoise
 from rompla.plants.model_plant import ModelErrors, ModelPlant
@@ -53,6 +59,7 @@ from rompla.utils import as_rng
 
 __all__ = [
     "ClosedLoopLearner",
+    "Dreams",
     "EpisodeSummary",
     "Phase2Config",
 ]
@@ -122,6 +129,16 @@ class Phase2Config:
             controller plans with its own model; they must pass too.  Where the data pin
             the dynamics down the siblings agree with the model; off the data they differ,
             and a controller that holds only in its own model's guess fails in them.
+        imagined_calibration: after the imagined episodes pass, the model must hold no
+            tighter than the real system did: episodes in the model under the learning noise
+            alone (up to ``imagined_episodes`` of them) run until one fails or holds at
+            least as wide (:func:`~rompla.phases.episodes.hold_spread`, over the learning
+            hold) as the last real success did; if none does, learning goes on.  A model
+            that is wrong off its data (where the real system wanders under noise) shows its
+            controller a tighter hold than the real system does, and its dreams then vouch
+            for a controller that does not hold.  In a model that is right, the first of
+            these episodes holds wider than the real one half the time, and none of ``n``
+            once in ``n + 1``.
         learning_noise: force-disturbance std during learning episodes (the plant's units), a
             scalar or one value per actuator; 0 learns in the nominal system.
         replay_passes: extra passes of the model over all its transitions (phase 2's, and
@@ -151,6 +168,7 @@ class Phase2Config:
     imagined_success: float = 0.95
     imagined_errors: bool = False
     imagined_siblings: bool = False
+    imagined_calibration: bool = False
     learning_noise: float | tuple[float, ...] = 0.0
     replay_passes: int = 0
     smoothing_order: int | None = None
@@ -210,6 +228,13 @@ class EpisodeSummary:
     # the episodes imagined in sibling models after those (Phase2Config.imagined_siblings)
     sibling_run: int = 0
     sibling_wins: int = 0
+    # hold_spread of this episode over the learning hold (None: the goal was not reached),
+    # and the calibration's episodes in the model (Phase2Config.imagined_calibration): how
+    # many ran, succeeded, and the widest spread among them
+    hold_spread: float | None = None
+    calibration_run: int = 0
+    calibration_wins: int = 0
+    calibration_spread: float | None = None
     # RMS per state dimension of the dreaming model's one-step errors on all its real
     # transitions (Phase2Config.imagined_errors), state units
     model_error_rms: list[float] | None = None
@@ -224,6 +249,21 @@ class EpisodeSummary:
     pending_steps: int = 0
     # judged on the task's own hold, not Phase2Config.success_hold's
     full_hold: bool = True
+
+
+@dataclass(frozen=True)
+class Dreams:
+    """What :meth:`ClosedLoopLearner.imagine` saw: its successes among the episodes it ran,
+    and the widest :func:`~rompla.phases.episodes.hold_spread` among them over the learning
+    hold (None: none reached the goal, or the task holds nothing)."""
+
+    successes: int
+    episodes: int
+    widest_spread: float | None = None
+
+    @property
+    def failures(self) -> int:
+        return self.episodes - self.successes
 
 
 EpisodeCallback = Callable[["ClosedLoopLearner", EpisodeSummary, EpisodeRecord], None]
@@ -304,7 +344,20 @@ class ClosedLoopLearner:
         last, needed = self.history[-1], self._imagined_needed()
         if not (last.imagined_run > 0 and last.imagined_wins >= needed):
             return False
-        return not self.config.imagined_siblings or last.sibling_wins >= needed
+        if self.config.imagined_siblings and last.sibling_wins < needed:
+            return False
+        return not self.config.imagined_calibration or self._calibrated(last)
+
+    @staticmethod
+    def _calibrated(last: EpisodeSummary) -> bool:
+        """A calibration episode failed or held at least as wide as the real success (a task
+        that holds nothing has no spread to compare)."""
+        if last.hold_spread is None:
+            return True
+        if last.calibration_wins < last.calibration_run:
+            return True
+        widest = last.calibration_spread
+        return widest is not None and widest >= last.hold_spread
 
     @property
     def verdict(self) -> str:
@@ -349,7 +402,8 @@ class ClosedLoopLearner:
         errors: ModelErrors | None = None,
         allowed_failures: int | None = None,
         siblings: bool = False,
-    ) -> tuple[int, int]:
+        until_wider: float | None = None,
+    ) -> Dreams:
         """Copies of the controller run episodes in the learned model, under the learning noise
         and ``errors`` (nothing is learned, nothing real is run).
 
@@ -364,21 +418,30 @@ class ClosedLoopLearner:
             allowed_failures: stop once more than this many have failed (None: run all).
             siblings: each episode runs in a new :meth:`sibling` instead, with the sibling's
                 own errors (:meth:`dream_errors`) when ``errors`` are given.
+            until_wider: stop once an episode failed or held at least this wide
+                (:func:`~rompla.phases.episodes.hold_spread` over the learning hold; None:
+                run all).
 
         Returns:
-            ``(successes, episodes run)``.
+            The :class:`Dreams`.
         """
         draws = [
             (draw_start(self.task, self.plant, self.rng), *self.rng.integers(2**31, size=3))
             for _ in range(episodes)
         ]
         wins = run = 0
-        for success in in_order(self.executor, _dream, self._dream_jobs(draws, errors, siblings)):
+        widest = None
+        jobs = self._dream_jobs(draws, errors, siblings)
+        for success, spread in in_order(self.executor, _dream, jobs):
             run += 1
             wins += success
+            if spread is not None:
+                widest = spread if widest is None else max(widest, spread)
             if allowed_failures is not None and run - wins > allowed_failures:
                 break
-        return wins, run
+            if until_wider is not None and (not success or (widest or 0.0) >= until_wider):
+                break
+        return Dreams(wins, run, widest)
 
     def _dream_jobs(
         self, draws: list[tuple], errors: ModelErrors | None, siblings: bool
@@ -401,6 +464,7 @@ class ClosedLoopLearner:
                 self.config,
                 start,
                 int(controller_seed),
+                self.learning_task.hold.seconds,
             )
 
     def run(self) -> list[EpisodeSummary]:
@@ -447,6 +511,7 @@ class ClosedLoopLearner:
             replans=len(getattr(self.controller, "episode_replans", ())),
             diverged=bool(getattr(self.controller, "episode_diverged", False)),
             full_hold=judge is self.task,
+            hold_spread=_finite(hold_spread(record, self.task, self.learning_task.hold.seconds)),
         )
         self.history.append(summary)
         previous = self.history[-2].successes_in_a_row if len(self.history) > 1 else 0
@@ -529,12 +594,19 @@ class ClosedLoopLearner:
             errors = self.dream_errors()
             if errors is not None:
                 summary.model_error_rms = np.sqrt(np.mean(errors.errors**2, axis=0)).tolist()
-            wins, run = self.imagine(n, errors=errors, allowed_failures=allowed)
-            summary.imagined_success = wins / run
-            summary.imagined_run, summary.imagined_wins = run, wins
-            if self.config.imagined_siblings and run - wins <= allowed:
-                wins, run = self.imagine(n, allowed_failures=allowed, siblings=True)
-                summary.sibling_run, summary.sibling_wins = run, wins
+            dreams = self.imagine(n, errors=errors, allowed_failures=allowed)
+            summary.imagined_success = dreams.successes / dreams.episodes
+            summary.imagined_run, summary.imagined_wins = dreams.episodes, dreams.successes
+            passed = dreams.failures <= allowed
+            if self.config.imagined_siblings and passed:
+                dreams = self.imagine(n, allowed_failures=allowed, siblings=True)
+                summary.sibling_run, summary.sibling_wins = dreams.episodes, dreams.successes
+                passed = dreams.failures <= allowed
+            if self.config.imagined_calibration and passed and summary.hold_spread is not None:
+                dreams = self.imagine(n, until_wider=summary.hold_spread)
+                summary.calibration_run = dreams.episodes
+                summary.calibration_wins = dreams.successes
+                summary.calibration_spread = dreams.widest_spread
 
     def _episode_task(self) -> Task:
         """The task the next episode is judged by: the learning task, but (``full_hold_stop``)
@@ -588,6 +660,7 @@ class ClosedLoopLearner:
                 "imagined_success": config.imagined_success,
                 "imagined_errors": config.imagined_errors,
                 "imagined_siblings": config.imagined_siblings,
+                "imagined_calibration": config.imagined_calibration,
             },
             "real": {
                 "episodes": len(history),
@@ -595,6 +668,8 @@ class ClosedLoopLearner:
                 "failures": len(history) - wins,
                 "successes_in_a_row": history[-1].successes_in_a_row if history else 0,
                 "interval": success_interval(wins, len(history)) if history else None,
+                # the last episode's hold_spread over the learning hold (None: not reached)
+                "hold_spread": history[-1].hold_spread if history else None,
             },
             "imagined": None
             if last is None
@@ -603,6 +678,15 @@ class ClosedLoopLearner:
             "siblings": None
             if siblings is None
             else _dreams(last.episode, last.sibling_run, last.sibling_wins, siblings),
+            "calibration": None
+            if last is None or not last.calibration_run
+            else {
+                "after_episode": last.episode,
+                "episodes": last.calibration_run,
+                "successes": last.calibration_wins,
+                "widest_hold_spread": last.calibration_spread,
+                "real_hold_spread": last.hold_spread,
+            },
         }
 
     def summary(self) -> dict:
@@ -698,9 +782,11 @@ def _dream(
     config: Phase2Config,
     start: np.ndarray,
     controller_seed: int,
-) -> bool:
+    spread_seconds: float | None,
+) -> tuple[bool, float | None]:
     """Whether a copy of ``controller``, its GA seeded with ``controller_seed``, succeeds in an
-    episode on ``dream`` from ``start`` (a job: all it needs comes in its arguments)."""
+    episode on ``dream`` from ``start``, and its :func:`hold_spread` over ``spread_seconds``
+    (a job: all it needs comes in its arguments)."""
     record = run_episode(
         seeded_copy(controller, controller_seed),
         dream,
@@ -709,7 +795,11 @@ def _dream(
         start=start,
         until_decided=config.until_decided,
     )
-    return bool(record.success)
+    return bool(record.success), _finite(hold_spread(record, task, spread_seconds))
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
 
 
 def _dreams(after: int, run: int, wins: int, interval: tuple[float, float]) -> dict:

@@ -16,7 +16,7 @@ from rompla.sweeps.executor import Executor, in_order
 from rompla.tasks.task import Task
 from rompla.utils import as_rng, wrap_angles
 
-__all__ = ["EpisodeRecord", "draw_start", "evaluate", "run_episode"]
+__all__ = ["EpisodeRecord", "draw_start", "evaluate", "hold_spread", "run_episode"]
 
 
 @dataclass
@@ -139,6 +139,28 @@ def run_episode(
         success=bool(reached and balanced and complete),
         goal_time=float(first * plant.dt) if reached else np.nan,
     )
+
+
+def hold_spread(record: EpisodeRecord, task: Task, seconds: float | None = None) -> float:
+    """How far from the goal a hold kept the held dimensions: the root mean square, over the
+    states from the goal's first entry to ``seconds`` after it (None: the record's end) and
+    over :attr:`Task.hold`'s dimensions, of each one's distance from the goal as a fraction of
+    its bound (``hold.scale`` times its tolerance); NaN if the goal was never reached or the
+    task holds nothing.  A hold the state kept is below 1."""
+    if seconds is not None and not seconds > 0:
+        raise ValueError(f"seconds must be > 0 or None, got {seconds!r}")
+    in_goal = np.asarray(task.is_goal(record.states))
+    if not task.hold.names or not in_goal.any():
+        return float("nan")
+    first = int(np.argmax(in_goal))
+    last = len(record.states)
+    if seconds is not None:
+        dt = record.times[1] - record.times[0] if len(record.times) > 1 else 1.0
+        last = min(last, first + round(seconds / dt) + 1)
+    index = [task.state_names.index(name) for name in task.hold.names]
+    bound = task.hold.scale * task.tolerance[index]
+    gaps = task.difference(record.states[first:last], task.goal)[:, index] / bound
+    return float(np.sqrt(np.mean(gaps**2)))
 
 
 def draw_start(task: Task, plant: Plant, rng: np.random.Generator | int | None) -> np.ndarray:

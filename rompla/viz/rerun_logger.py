@@ -230,6 +230,11 @@ class RerunLogger:
         if episode.sibling_run:
             low, _ = success_interval(episode.sibling_wins, episode.sibling_run)
             self.rec.log("phase2/sibling_success_low", rr.Scalars(low))
+        # the real hold's spread, and the widest of the model's own (imagined_calibration)
+        if episode.hold_spread is not None:
+            self.rec.log("phase2/hold_spread", rr.Scalars(episode.hold_spread))
+        if episode.calibration_spread is not None:
+            self.rec.log("phase2/calibration_spread", rr.Scalars(episode.calibration_spread))
         # successes the model has not learned yet: they verify the model as it is
         self.rec.log("phase2/pending_steps", rr.Scalars(episode.pending_steps))
         if episode.stop:
