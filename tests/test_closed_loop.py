@@ -355,6 +355,31 @@ def test_the_calibrated_stop_wants_the_model_to_hold_no_tighter_than_the_real_su
     assert learner.solved and summary.calibration_run == 0  # the uncalibrated rule vouches
 
 
+def test_the_calibration_dreams_in_the_model_that_ran_the_success():
+    """The imagined episodes judge the model learning would stop with (it learned the
+    success); the calibration's judge the one that ran the success, as it ran it."""
+    plant, task, _, fall = _near_upright()
+    task = task.with_start_box(task.start, task.start)  # its stop rule: no divergence
+    config = _idle_config(
+        plant, fall, stable_episodes=1, full_hold_stop=False, imagined_episodes=1,
+        imagined_success=1.0, max_episodes=1, imagined_calibration=True,
+    )  # fmt: skip
+    model = LWPRModel.for_task(plant, task)
+    learner = ClosedLoopLearner(plant, task, _Idle(model), config=config, rng=0)
+    seen = []
+    imagine = learner.imagine
+
+    def counted(n, **kw):
+        dreamer = kw.get("controller") or learner.controller
+        seen.append((kw.get("until_wider") is not None, dreamer.model.n_samples_seen))
+        return imagine(n, **kw)
+
+    learner.imagine = counted
+    summary = learner.episode()
+    assert summary.success and summary.imagined_wins == 1 and summary.calibration_run >= 1
+    assert seen == [(False, model.n_samples_seen), (True, 0)]  # it ran untaught
+
+
 def test_phase2_replays_what_the_model_learned_before(tmp_path):
     """The transitions a model learned before phase 2 are replayed with phase 2's: after one
     episode the model has seen them once, the episode's once, then both ``replay_passes``

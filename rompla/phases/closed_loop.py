@@ -22,6 +22,7 @@ environment's own draw) is practised from those draws.
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import time
@@ -129,16 +130,17 @@ class Phase2Config:
             controller plans with its own model; they must pass too.  Where the data pin
             the dynamics down the siblings agree with the model; off the data they differ,
             and a controller that holds only in its own model's guess fails in them.
-        imagined_calibration: after the imagined episodes pass, the model must hold no
-            tighter than the real system did: episodes in the model under the learning noise
-            alone (up to ``imagined_episodes`` of them) run until one fails or holds at
-            least as wide (:func:`~rompla.phases.episodes.hold_spread`, over the learning
-            hold) as the last real success did; if none does, learning goes on.  A model
-            that is wrong off its data (where the real system wanders under noise) shows its
-            controller a tighter hold than the real system does, and its dreams then vouch
-            for a controller that does not hold.  In a model that is right, the first of
-            these episodes holds wider than the real one half the time, and none of ``n``
-            once in ``n + 1``.
+        imagined_calibration: after the imagined episodes pass, the model that ran the last
+            real success (before it learned it) must hold no tighter than the real system
+            did: the controller as it ran that success runs episodes in that model under the
+            learning noise alone (up to ``imagined_episodes`` of them), until one fails or
+            holds at least as wide (:func:`~rompla.phases.episodes.hold_spread`, over the
+            learning hold) as the real success; if none does, learning goes on.  A model
+            that is wrong off its data (on the states the real system wanders to under
+            noise) shows its controller a tighter hold than the real system does, and its
+            dreams then vouch for a controller that does not hold.  In a model that is right,
+            the first of these episodes holds wider than the real one half the time, and
+            none of ``n`` once in ``n + 1``.
         learning_noise: force-disturbance std during learning episodes (the plant's units), a
             scalar or one value per actuator; 0 learns in the nominal system.
         replay_passes: extra passes of the model over all its transitions (phase 2's, and
@@ -403,6 +405,7 @@ class ClosedLoopLearner:
         allowed_failures: int | None = None,
         siblings: bool = False,
         until_wider: float | None = None,
+        controller: Controller | None = None,
     ) -> Dreams:
         """Copies of the controller run episodes in the learned model, under the learning noise
         and ``errors`` (nothing is learned, nothing real is run).
@@ -421,6 +424,8 @@ class ClosedLoopLearner:
             until_wider: stop once an episode failed or held at least this wide
                 (:func:`~rompla.phases.episodes.hold_spread` over the learning hold; None:
                 run all).
+            controller: dream with this controller, in its own model (default: the
+                learner's); ``siblings`` and ``errors`` are then the learner's model's.
 
         Returns:
             The :class:`Dreams`.
@@ -431,7 +436,7 @@ class ClosedLoopLearner:
         ]
         wins = run = 0
         widest = None
-        jobs = self._dream_jobs(draws, errors, siblings)
+        jobs = self._dream_jobs(draws, errors, siblings, controller or self.controller)
         for success, spread in in_order(self.executor, _dream, jobs):
             run += 1
             wins += success
@@ -444,13 +449,17 @@ class ClosedLoopLearner:
         return Dreams(wins, run, widest)
 
     def _dream_jobs(
-        self, draws: list[tuple], errors: ModelErrors | None, siblings: bool
+        self,
+        draws: list[tuple],
+        errors: ModelErrors | None,
+        siblings: bool,
+        controller: Controller,
     ) -> Iterator[tuple]:
         """The arguments of :func:`_dream` for each of ``draws``, made as they are needed (a
         sibling model takes a while to learn)."""
         noise = ProcessNoise(force_std=self.config.learning_noise)
         for start, noise_seed, controller_seed, sibling_seed in draws:
-            world, world_errors = self.model, errors
+            world, world_errors = controller.model, errors
             if siblings:
                 world = self.sibling(rng=int(sibling_seed))
                 world_errors = None if errors is None else self.dream_errors(world)
@@ -458,7 +467,7 @@ class ClosedLoopLearner:
                 world, self.plant, noise=noise, rng=int(noise_seed), errors=world_errors
             )
             yield (
-                self.controller,
+                controller,
                 dream,
                 self.task,  # they test the stop: on the task's own hold
                 self.config,
@@ -521,11 +530,15 @@ class ClosedLoopLearner:
         # The imagined episodes judge the controller learning would return: its model has
         # learned this episode, or, holding a stop's window back (verify_frozen), not.
         if self.config.verify_frozen:
-            self._confirm(summary)
+            self._confirm(summary, self.controller)
             self._learn(new)
         else:
+            # the calibration dreams with the controller that ran the success, as it ran it
+            ran = self.controller
+            if self.config.imagined_calibration and summary.success:
+                ran = copy.deepcopy(self.controller)
             self._learn(new)
-            self._confirm(summary)
+            self._confirm(summary, ran)
         summary.model_rfs = model_size(self.model)
         summary.pending_steps = len(self.pending)
         summary.wall_s = time.perf_counter() - start
@@ -586,8 +599,9 @@ class ClosedLoopLearner:
             action_weights=1.0 / half_range,
         )
 
-    def _confirm(self, summary: EpisodeSummary) -> None:
-        """Run the stop rule's imagined episodes after a stable run of successes."""
+    def _confirm(self, summary: EpisodeSummary, ran: Controller) -> None:
+        """Run the stop rule's imagined episodes after a stable run of successes (``ran``:
+        the controller, with its model, that ran the last episode)."""
         n = self.config.imagined_episodes
         if n and self._stable():
             allowed = n - self._imagined_needed()
@@ -603,7 +617,7 @@ class ClosedLoopLearner:
                 summary.sibling_run, summary.sibling_wins = dreams.episodes, dreams.successes
                 passed = dreams.failures <= allowed
             if self.config.imagined_calibration and passed and summary.hold_spread is not None:
-                dreams = self.imagine(n, until_wider=summary.hold_spread)
+                dreams = self.imagine(n, until_wider=summary.hold_spread, controller=ran)
                 summary.calibration_run = dreams.episodes
                 summary.calibration_wins = dreams.successes
                 summary.calibration_spread = dreams.widest_spread
