@@ -302,10 +302,8 @@ def test_dreams_on_a_pool_of_processes_count_as_dreams_here(car_phase2):
             counts = [learner.imagine(3, **options) for learner in (here, pool)]
             assert counts[0] == counts[1], options
             assert here.rng.bit_generator.state == pool.rng.bit_generator.state
-        assert (counts[0].successes, counts[0].episodes) == (
-            0,
-            2,
-        )  # the brake stops every car; the second failure ends them
+        # the brake stops every car; the second failure ends them
+        assert (counts[0].successes, counts[0].episodes) == (0, 2)
         assert pool.executor.jobs >= 3 + 3 + 2
     finally:
         pool.executor.close()

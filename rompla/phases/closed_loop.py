@@ -534,8 +534,9 @@ class ClosedLoopLearner:
             self._learn(new)
         else:
             # the calibration dreams with the controller that ran the success, as it ran it
+            # (copied only when the stop rule is about to dream)
             ran = self.controller
-            if self.config.imagined_calibration and summary.success:
+            if self.config.imagined_calibration and self._stable():
                 ran = copy.deepcopy(self.controller)
             self._learn(new)
             self._confirm(summary, ran)

@@ -157,8 +157,7 @@ def hold_spread(record: EpisodeRecord, task: Task, seconds: float | None = None)
     if seconds is not None:
         dt = record.times[1] - record.times[0] if len(record.times) > 1 else 1.0
         last = min(last, first + round(seconds / dt) + 1)
-    index = [task.state_names.index(name) for name in task.hold.names]
-    bound = task.hold.scale * task.tolerance[index]
+    index, bound = task.hold_bounds
     gaps = task.difference(record.states[first:last], task.goal)[:, index] / bound
     return float(np.sqrt(np.mean(gaps**2)))
 

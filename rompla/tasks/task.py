@@ -163,10 +163,16 @@ class Task:
         excess = np.abs(self.difference(states, self.goal)) - self.tolerance
         return np.all(excess <= 1e-12, axis=-1)
 
+    @property
+    def hold_bounds(self) -> tuple[list[int], np.ndarray]:
+        """The state indices of :attr:`hold`'s dimensions, and how far each may stray from the
+        goal (``hold.scale`` times its tolerance; shape (len(hold.names),))."""
+        index = [self.state_names.index(name) for name in self.hold.names]
+        return index, self.hold.scale * self.tolerance[index]
+
     def holds(self, states: np.ndarray) -> np.ndarray:
         """Whether states (..., nx) satisfy :attr:`hold`'s bounds around the goal; shape (...,)."""
-        index = [self.state_names.index(name) for name in self.hold.names]
-        half = self.hold.scale * self.tolerance[index]
+        index, half = self.hold_bounds
         return np.all(np.abs(self.difference(states, self.goal)[..., index]) < half, axis=-1)
 
     def sample(self, rng: np.random.Generator | int | None, n: int | None = None) -> np.ndarray:
