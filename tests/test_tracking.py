@@ -72,7 +72,9 @@ def _divergence(plant, weights, executed, planned):
     ids=["cdp", "arm"],
 )
 def test_feedback_on_the_true_model_matches_where_open_loop_does_not(text):
-    plant = rompla.MujocoPlant(mujoco.MjModel.from_xml_string(text))
+    # the noise is seeded: on some draws a 2 s open-loop run of the cart-double-pole stays
+    # inside the tolerance, so an unseeded plant made this test pass or fail by chance
+    plant = rompla.MujocoPlant(mujoco.MjModel.from_xml_string(text), rng=0)
     start = np.zeros(plant.state_dim)
     start[1 if plant.state_dim == 6 else 0] = np.pi - 0.01  # hanging
     weights = 1 / np.where(plant.periodic, np.pi, 10.0)
