@@ -495,3 +495,49 @@ def test_a_two_motor_arm_holds_a_pose_against_gravity_with_the_true_model():
     mean = record.actions.mean(axis=0)
     # the shoulder carries the arm: its mean torque is gravity's, about -4.3 N m
     assert -5.5 < mean[0] < -3.0 and abs(mean[1]) < 2.0, mean
+
+
+def _leaning_pendulum(dt=0.05):
+    """An inverted pendulum, ``w' = w + dt (10 sin q + 5 u)``: holding it leant at ``q`` takes
+    the steady action ``-2 sin q``."""
+
+    def step(x, u):
+        w = x[:, 1] + dt * (10 * np.sin(x[:, 0]) + 5 * u[:, 0])
+        return np.stack([x[:, 0] + dt * w, w], axis=1)
+
+    return TrueModel(step, state_dim=2, action_dim=1, dt=dt, periodic=np.array([True, False]))
+
+
+def test_goal_feedback_holds_an_unstable_pose_on_a_budget_the_search_alone_cannot():
+    model, goal = _leaning_pendulum(), np.array([0.6, 0.0])
+    task = Task(
+        name="lean",
+        state_names=("q", "w"),
+        start=goal,
+        goal=goal,
+        tolerance=[0.1, 1.0],
+        weights=[1.0, 0.1],
+        sample_low=[-np.pi, -10.0],
+        sample_high=[np.pi, 10.0],
+        periodic=[True, False],
+    )
+    bounds = Bounds([-2.0], [2.0], [-np.inf, -10.0], [np.inf, 10.0])
+    errors, means = [], []
+    for feedback in (False, True):
+        # one generation a step, the default horizon GA's budget
+        config = GALMPCConfig(goal_feedback=feedback)
+        controller = GALMPC(
+            model, task, np.zeros(1), goal[None], bounds=bounds, config=config, rng=0
+        )
+        noise = np.random.default_rng(1)
+        x, actions, angles = goal.copy(), [], []
+        for _ in range(200):
+            u = controller.act(x)
+            x = model.predict_next(x[None], u[None])[0] + [0.0, noise.normal(0.0, 0.05)]
+            actions.append(u[0])
+            angles.append(x[0])
+        errors.append(np.abs(np.array(angles) - goal[0]).max())
+        means.append(np.mean(actions))
+    assert errors[0] > 1.0  # the search alone lets it fall
+    assert errors[1] < 0.25, errors
+    assert means[1] == pytest.approx(-2 * np.sin(0.6), abs=0.1)

@@ -6,7 +6,13 @@ import pytest
 import scipy.linalg
 
 import rompla
-from rompla.control.tracking import PlanTracker, TrackingConfig, linearise, lqr_gains
+from rompla.control.tracking import (
+    GoalRegulator,
+    PlanTracker,
+    TrackingConfig,
+    linearise,
+    lqr_gains,
+)
 from rompla.learning.model import TrueModel
 from rompla.phases.kipla import KiPLAConfig, execute_open_loop, execute_tracked
 from rompla.plants.base import ProcessNoise
@@ -128,3 +134,62 @@ def test_no_error_means_the_planned_action_and_bad_input_is_named():
         TrackingConfig(action_weight=0.0)
     with pytest.raises(ValueError, match="execution must be one of"):
         KiPLAConfig(execution="closed")
+
+
+# -- the goal regulator ------------------------------------------------------------------------
+def _affine_model(steady, goal):
+    """``A x + B u + c``, with ``c`` such that ``steady`` holds ``goal``."""
+    c = goal - A @ goal - B @ steady
+    return TrueModel(
+        lambda x, u: x @ A.T + u @ B.T + c,
+        state_dim=3,
+        action_dim=2,
+        dt=0.1,
+        periodic=np.zeros(3, bool),
+    )
+
+
+def test_goal_regulator_finds_the_steady_action_and_the_infinite_horizon_gain():
+    goal, steady = np.array([0.3, -0.2, 0.1]), np.array([0.7, -1.1])
+    weights = np.array([1.0, 2.0, 0.5])
+    low, high = np.array([-2.0, -3.0]), np.array([2.0, 3.0])
+    reg = GoalRegulator(
+        _affine_model(steady, goal),
+        goal,
+        weights=weights,
+        action_low=low,
+        action_high=high,
+        periods=300,
+    )
+    np.testing.assert_allclose(reg.action_star_, steady, atol=1e-8)
+    np.testing.assert_allclose(reg.A_, A, atol=1e-8)
+    np.testing.assert_allclose(reg.B_, B, atol=1e-8)
+    Q = np.diag(weights**2)
+    R = np.diag(TrackingConfig().action_weight / (0.5 * (high - low)) ** 2)
+    P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    np.testing.assert_allclose(reg.gain_, np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A), rtol=1e-6)
+    np.testing.assert_allclose(reg.action(goal), steady, atol=1e-8)
+    # the plan is the feedback applied along the (here exact) linear prediction, clipped
+    start = goal + np.array([1.5, -0.5, 2.0])
+    plan = reg.plan(start, 40)
+    x = start.copy()
+    model = _affine_model(steady, goal)
+    for u in plan:
+        np.testing.assert_allclose(u, reg.action(x), atol=1e-8)
+        x = model.predict_next(x[None], u[None])[0]
+    assert np.all(plan >= low) and np.all(plan <= high)
+    assert np.any(plan == high) or np.any(plan == low)  # the start saturates a motor
+    assert np.linalg.norm(x - goal) < 1e-2  # and the closed loop settles on the goal
+
+
+def test_goal_regulator_keeps_the_steady_action_inside_the_bounds_and_checks_its_input():
+    goal = np.array([0.3, -0.2, 0.1])
+    low, high = np.array([-2.0, -3.0]), np.array([2.0, 3.0])
+    model = _affine_model(np.array([5.0, 0.0]), goal)  # the holding push is beyond the first motor
+    kwargs = dict(weights=np.ones(3), action_low=low, action_high=high, periods=50)
+    reg = GoalRegulator(model, goal, **kwargs)
+    assert reg.action_star_[0] == pytest.approx(2.0)
+    with pytest.raises(ValueError, match=r"goal must have shape \(3,\)"):
+        GoalRegulator(model, goal[:2], **kwargs)
+    with pytest.raises(ValueError, match="periods"):
+        GoalRegulator(model, goal, **{**kwargs, "periods": 0})

@@ -37,6 +37,7 @@ import numpy as np
 from rompla.control import _cost_kernels
 from rompla.control.genetic import GeneticConfig, GeneticOptimizer
 from rompla.control.reference import ReferenceTracker
+from rompla.control.tracking import GoalRegulator
 from rompla.learning.model import ForwardModel, TrueModel, rollout
 from rompla.plants.base import Bounds, Plant
 from rompla.tasks.task import Task
@@ -77,6 +78,11 @@ class GALMPCConfig:
         latency_s: the time one control step may take, s: generations stop when the next
             would not fit by the longest one so far (at least one runs).  None: no limit, so
             the same seed gives the same actions whatever the machine.
+        goal_feedback: in horizon mode, once the reference is done (the goal is the target),
+            each step's first generation holds one more plan: the LQR feedback to the goal on
+            the model's linearisation there, at the steady action the model says holds it
+            (:class:`~rompla.control.tracking.GoalRegulator`, over the horizon, computed once
+            per episode); the cost decides whether it wins.
     """
 
     mode: str = "horizon"
@@ -96,6 +102,7 @@ class GALMPCConfig:
     advance_tolerance: float | None = None
     finish_in_goal: bool = True
     latency_s: float | None = None
+    goal_feedback: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -361,6 +368,7 @@ class GALMPC:
         self._plan: np.ndarray | None = None  # horizon population (P, H, nu)
         self._plan_costs: np.ndarray | None = None
         self._phase = 0  # control periods already spent in the first (time-anchored) block
+        self._regulator: GoalRegulator | None = None  # goal_feedback's law, once per episode
         # Fresh optimizers too: an episode then depends only on the generator's state, so a
         # controller saved or checkpointed between episodes continues identically.
         self._opt_one: GeneticOptimizer | None = None
@@ -501,8 +509,10 @@ class GALMPC:
         else:
             opt.reset(candidates=self._plan, costs=self._plan_costs)
         best_predicted = None
-        for _ in self._generations(ga):
+        for g in self._generations(ga):
             plans = opt.ask()
+            if g == 0 and cfg.goal_feedback and self.reference.index == self.reference.last:
+                plans[-1] = self._goal_feedback_plan(state)  # the last is never an elite
             costs, predicted = self.population_cost(state, plans, targets)
             f_before = opt.result.f_best
             opt.tell(plans, costs)
@@ -521,6 +531,27 @@ class GALMPC:
             plans = np.concatenate([plans[:, 1:], plans[:, -1:]], axis=1)
         self._plan, self._plan_costs = plans, costs
         return action
+
+    def _goal_feedback_plan(self, state: np.ndarray) -> np.ndarray:
+        """The goal regulator's plan as blocks (H, nu): its action now for the first block
+        (the action applied if it wins), the mean of its later actions for the others."""
+        steps = self.config.horizon_steps
+        if self._regulator is None:
+            self._regulator = GoalRegulator(
+                self.model,
+                self.task.goal,
+                weights=self.cost.weights,
+                action_low=self.bounds.action_low,
+                action_high=self.bounds.action_high,
+                periods=steps,
+            )
+        actions = self._regulator.plan(state, steps)
+        blocks = self._block_of_step()
+        plan = np.stack(
+            [actions[blocks == b].mean(axis=0) for b in range(self.config.horizon_blocks)]
+        )
+        plan[0] = actions[0]
+        return plan
 
 
 def _vector(value: object, n: int, what: str) -> np.ndarray:

@@ -5,6 +5,9 @@ The plan's states ``x*`` and actions ``u*`` are linearised through the model, ``
 metric gives gains ``K_t``.  Executing ``u_t = clip(u*_t - K_t (x_t - x*_t))`` keeps the plant near
 the plan where the open-loop actions alone would let a chaotic system drift off it, and it costs
 nothing where the plant follows the plan anyway (the feedback is then zero).
+
+:class:`GoalRegulator` is the same feedback around a point: the goal held by the steady action
+the model says holds it (gravity's torque on an arm), for regulation that needs one.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import numpy as np
 from rompla.learning.model import ForwardModel
 from rompla.utils import wrap_angles
 
-__all__ = ["PlanTracker", "TrackingConfig", "linearise", "lqr_gains"]
+__all__ = ["GoalRegulator", "PlanTracker", "TrackingConfig", "linearise", "lqr_gains"]
 
 
 @dataclass(frozen=True)
@@ -144,3 +147,94 @@ class PlanTracker:
         """The action (nu,) of period ``t`` at ``state`` (nx,)."""
         error = wrap_angles(np.asarray(state, float) - self.states[t], self.periodic)
         return np.clip(self.actions[t] - self.gains_[t] @ error, self.low, self.high)
+
+
+class GoalRegulator:
+    """LQR feedback to a goal state from a model's linearisation there.
+
+    The steady action ``u*`` is the one the model says keeps the goal where it is (the least
+    weighted one-period drift, by Gauss-Newton steps inside the action bounds); the gain is
+    the finite-horizon LQR's first over ``periods`` periods of the model's linearisation at
+    ``(goal, u*)``, in the metric of :class:`TrackingConfig`.  Where the model has the goal
+    unstable and ``u*`` nonzero (an arm held against gravity), this is the regulation a
+    search of random action blocks finds only roughly.
+
+    Args:
+        model: the forward model.
+        goal: (nx,) the state to hold.
+        weights: (nx,) the task's metric; angles wrap by ``model.periodic``.
+        action_low, action_high: (nu,) the action bounds.
+        periods: the horizon of the Riccati recursion, control periods (>= 1).
+        config: the metric's action weight and the difference step.
+
+    Attributes:
+        action_star_: (nu,) the steady action.
+        gain_: (nu, nx) the feedback gain.
+        A_, B_: the linearisation at ``(goal, action_star_)``, (nx, nx) and (nx, nu).
+    """
+
+    def __init__(
+        self,
+        model: ForwardModel,
+        goal: np.ndarray,
+        *,
+        weights: np.ndarray,
+        action_low: np.ndarray,
+        action_high: np.ndarray,
+        periods: int,
+        config: TrackingConfig | None = None,
+    ) -> None:
+        self.config = cfg = config or TrackingConfig()
+        self.goal = np.asarray(goal, float)
+        if self.goal.shape != (model.state_dim,):
+            raise ValueError(f"goal must have shape ({model.state_dim},), got {self.goal.shape}")
+        if int(periods) != periods or periods < 1:
+            raise ValueError(f"periods must be an integer >= 1, got {periods!r}")
+        self.periodic = np.asarray(model.periodic, bool)
+        self.low, self.high = np.asarray(action_low, float), np.asarray(action_high, float)
+        weights = np.asarray(weights, float)
+        half = 0.5 * (self.high - self.low)
+        # a dimension the metric ignores is still differenced, at one unit's step
+        state_step = cfg.step / np.where(weights > 0, weights, 1.0)
+        action_step = cfg.step * half
+
+        def linear(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            A, B = linearise(
+                model, self.goal[None], u[None], state_step=state_step, action_step=action_step
+            )
+            return A[0], B[0]
+
+        u = 0.5 * (self.low + self.high)
+        for _ in range(_STEADY_ITERATIONS):
+            nxt = model.predict_next(self.goal[None], u[None])[0]
+            drift = wrap_angles(nxt - self.goal, self.periodic)
+            _, B = linear(u)
+            du = np.linalg.lstsq(weights[:, None] * B, -weights * drift, rcond=None)[0]
+            u = np.clip(u + du, self.low, self.high)
+        self.action_star_ = u
+        self.A_, self.B_ = linear(u)
+        R = np.diag(cfg.action_weight / half**2)
+        A = np.broadcast_to(self.A_, (int(periods), *self.A_.shape))
+        B = np.broadcast_to(self.B_, (int(periods), *self.B_.shape))
+        self.gain_ = lqr_gains(A, B, np.diag(weights**2), R)[0]
+
+    def action(self, state: np.ndarray) -> np.ndarray:
+        """The action (nu,) at ``state`` (nx,), clipped to the bounds."""
+        error = wrap_angles(np.asarray(state, float) - self.goal, self.periodic)
+        return np.clip(self.action_star_ - self.gain_ @ error, self.low, self.high)
+
+    def plan(self, state: np.ndarray, periods: int) -> np.ndarray:
+        """The actions (periods, nu) of the feedback from ``state`` (nx,) along the
+        linearisation's own prediction (clipped actions, so a saturated start is planned as
+        applied)."""
+        error = wrap_angles(np.asarray(state, float) - self.goal, self.periodic)
+        actions = np.empty((int(periods), len(self.action_star_)))
+        for t in range(int(periods)):
+            actions[t] = np.clip(self.action_star_ - self.gain_ @ error, self.low, self.high)
+            error = self.A_ @ error + self.B_ @ (actions[t] - self.action_star_)
+        return actions
+
+
+# Gauss-Newton steps to the steady action: the model is smooth in the action near the goal,
+# so a few reach its least drift.
+_STEADY_ITERATIONS = 5
