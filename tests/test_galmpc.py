@@ -541,3 +541,39 @@ def test_goal_feedback_holds_an_unstable_pose_on_a_budget_the_search_alone_canno
     assert errors[0] > 1.0  # the search alone lets it fall
     assert errors[1] < 0.25, errors
     assert means[1] == pytest.approx(-2 * np.sin(0.6), abs=0.1)
+
+
+def test_goal_feedback_steps_aside_where_the_model_cannot_say():
+    """A model that predicts NaN at the goal gives no regulator: the search acts alone."""
+    goal = np.array([0.6, 0.0])
+    lean = _leaning_pendulum()
+
+    def step(x, u):
+        nxt = lean.predict_next(x, u)
+        nxt[np.all(np.abs(x - goal) < 1e-2, axis=1)] = np.nan  # blind at the goal itself
+        return nxt
+
+    model = TrueModel(step, state_dim=2, action_dim=1, dt=lean.dt, periodic=lean.periodic)
+    task = Task(
+        name="lean",
+        state_names=("q", "w"),
+        start=goal,
+        goal=goal,
+        tolerance=[0.1, 1.0],
+        weights=[1.0, 0.1],
+        sample_low=[-np.pi, -10.0],
+        sample_high=[np.pi, 10.0],
+        periodic=[True, False],
+    )
+    bounds = Bounds([-2.0], [2.0], [-np.inf, -10.0], [np.inf, 10.0])
+    controller = GALMPC(
+        model,
+        task,
+        np.zeros(1),
+        goal[None],
+        bounds=bounds,
+        config=GALMPCConfig(goal_feedback=True),
+        rng=0,
+    )
+    action = controller.act(np.array([0.65, 0.0]))  # near the goal: the feedback is asked
+    assert np.isfinite(action).all() and -2.0 <= action[0] <= 2.0

@@ -193,3 +193,12 @@ def test_goal_regulator_keeps_the_steady_action_inside_the_bounds_and_checks_its
         GoalRegulator(model, goal[:2], **kwargs)
     with pytest.raises(ValueError, match="periods"):
         GoalRegulator(model, goal, **{**kwargs, "periods": 0})
+    blind = TrueModel(
+        lambda x, u: np.full_like(x, np.nan),
+        state_dim=3,
+        action_dim=2,
+        dt=0.1,
+        periodic=np.zeros(3, bool),
+    )
+    with pytest.raises(ValueError, match="prediction at the goal"):
+        GoalRegulator(blind, goal, **kwargs)

@@ -368,7 +368,8 @@ class GALMPC:
         self._plan: np.ndarray | None = None  # horizon population (P, H, nu)
         self._plan_costs: np.ndarray | None = None
         self._phase = 0  # control periods already spent in the first (time-anchored) block
-        self._regulator: GoalRegulator | None = None  # goal_feedback's law, once per episode
+        # goal_feedback's law, once per episode (False: the model could not give one)
+        self._regulator: GoalRegulator | bool | None = None
         # Fresh optimizers too: an episode then depends only on the generator's state, so a
         # controller saved or checkpointed between episodes continues identically.
         self._opt_one: GeneticOptimizer | None = None
@@ -512,7 +513,9 @@ class GALMPC:
         for g in self._generations(ga):
             plans = opt.ask()
             if g == 0 and cfg.goal_feedback and self.reference.index == self.reference.last:
-                plans[-1] = self._goal_feedback_plan(state)  # the last is never an elite
+                feedback = self._goal_feedback_plan(state)
+                if feedback is not None:
+                    plans[-1] = feedback  # the last is never an elite
             costs, predicted = self.population_cost(state, plans, targets)
             f_before = opt.result.f_best
             opt.tell(plans, costs)
@@ -532,19 +535,26 @@ class GALMPC:
         self._plan, self._plan_costs = plans, costs
         return action
 
-    def _goal_feedback_plan(self, state: np.ndarray) -> np.ndarray:
+    def _goal_feedback_plan(self, state: np.ndarray) -> np.ndarray | None:
         """The goal regulator's plan as blocks (H, nu): its action now for the first block
-        (the action applied if it wins), the mean of its later actions for the others."""
+        (the action applied if it wins), the mean of its later actions for the others.  None
+        when the model cannot say (its prediction at the goal not finite): the search goes
+        on alone this episode."""
         steps = self.config.horizon_steps
         if self._regulator is None:
-            self._regulator = GoalRegulator(
-                self.model,
-                self.task.goal,
-                weights=self.cost.weights,
-                action_low=self.bounds.action_low,
-                action_high=self.bounds.action_high,
-                periods=steps,
-            )
+            try:
+                self._regulator = GoalRegulator(
+                    self.model,
+                    self.task.goal,
+                    weights=self.cost.weights,
+                    action_low=self.bounds.action_low,
+                    action_high=self.bounds.action_high,
+                    periods=steps,
+                )
+            except ValueError:
+                self._regulator = False
+        if self._regulator is False:
+            return None
         actions = self._regulator.plan(state, steps)
         blocks = self._block_of_step()
         plan = np.stack(

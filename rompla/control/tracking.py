@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rompla.learning.model import ForwardModel
-from rompla.utils import wrap_angles
+from rompla.utils import check_finite, wrap_angles
 
 __all__ = ["GoalRegulator", "PlanTracker", "TrackingConfig", "linearise", "lqr_gains"]
 
@@ -167,6 +167,10 @@ class GoalRegulator:
         periods: the horizon of the Riccati recursion, control periods (>= 1).
         config: the metric's action weight and the difference step.
 
+    Raises:
+        ValueError: a goal of the wrong shape, ``periods < 1``, or a model whose prediction
+            at the goal is not finite.
+
     Attributes:
         action_star_: (nu,) the steady action.
         gain_: (nu, nx) the feedback gain.
@@ -202,12 +206,15 @@ class GoalRegulator:
             A, B = linearise(
                 model, self.goal[None], u[None], state_step=state_step, action_step=action_step
             )
+            if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+                raise ValueError(f"the model's linearisation at the goal {self.goal} is not finite")
             return A[0], B[0]
 
         u = 0.5 * (self.low + self.high)
         for _ in range(_STEADY_ITERATIONS):
             nxt = model.predict_next(self.goal[None], u[None])[0]
             drift = wrap_angles(nxt - self.goal, self.periodic)
+            check_finite(drift, "the model's prediction at the goal")
             _, B = linear(u)
             du = np.linalg.lstsq(weights[:, None] * B, -weights * drift, rcond=None)[0]
             u = np.clip(u + du, self.low, self.high)
