@@ -227,7 +227,9 @@ class GoalRegulator:
 
     def action(self, state: np.ndarray) -> np.ndarray:
         """The action (nu,) at ``state`` (nx,), clipped to the bounds."""
-        error = wrap_angles(np.asarray(state, float) - self.goal, self.periodic)
+        return self._feedback(wrap_angles(np.asarray(state, float) - self.goal, self.periodic))
+
+    def _feedback(self, error: np.ndarray) -> np.ndarray:
         return np.clip(self.action_star_ - self.gain_ @ error, self.low, self.high)
 
     def plan(self, state: np.ndarray, periods: int) -> np.ndarray:
@@ -237,7 +239,7 @@ class GoalRegulator:
         error = wrap_angles(np.asarray(state, float) - self.goal, self.periodic)
         actions = np.empty((int(periods), len(self.action_star_)))
         for t in range(int(periods)):
-            actions[t] = np.clip(self.action_star_ - self.gain_ @ error, self.low, self.high)
+            actions[t] = self._feedback(error)
             error = self.A_ @ error + self.B_ @ (actions[t] - self.action_star_)
         return actions
 
