@@ -508,8 +508,8 @@ def _leaning_pendulum(dt=0.05):
     return TrueModel(step, state_dim=2, action_dim=1, dt=dt, periodic=np.array([True, False]))
 
 
-def test_goal_feedback_holds_an_unstable_pose_on_a_budget_the_search_alone_cannot():
-    model, goal = _leaning_pendulum(), np.array([0.6, 0.0])
+def _lean_task(goal):
+    """Hold the leaning pendulum at ``goal``; its task and its bounds (an action of +-2)."""
     task = Task(
         name="lean",
         state_names=("q", "w"),
@@ -521,7 +521,12 @@ def test_goal_feedback_holds_an_unstable_pose_on_a_budget_the_search_alone_canno
         sample_high=[np.pi, 10.0],
         periodic=[True, False],
     )
-    bounds = Bounds([-2.0], [2.0], [-np.inf, -10.0], [np.inf, 10.0])
+    return task, Bounds([-2.0], [2.0], [-np.inf, -10.0], [np.inf, 10.0])
+
+
+def test_goal_feedback_holds_an_unstable_pose_on_a_budget_the_search_alone_cannot():
+    model, goal = _leaning_pendulum(), np.array([0.6, 0.0])
+    task, bounds = _lean_task(goal)
     errors, means = [], []
     for feedback in (False, True):
         # one generation a step, the default horizon GA's budget
@@ -554,18 +559,7 @@ def test_goal_feedback_steps_aside_where_the_model_cannot_say():
         return nxt
 
     model = TrueModel(step, state_dim=2, action_dim=1, dt=lean.dt, periodic=lean.periodic)
-    task = Task(
-        name="lean",
-        state_names=("q", "w"),
-        start=goal,
-        goal=goal,
-        tolerance=[0.1, 1.0],
-        weights=[1.0, 0.1],
-        sample_low=[-np.pi, -10.0],
-        sample_high=[np.pi, 10.0],
-        periodic=[True, False],
-    )
-    bounds = Bounds([-2.0], [2.0], [-np.inf, -10.0], [np.inf, 10.0])
+    task, bounds = _lean_task(goal)
     controller = GALMPC(
         model,
         task,
