@@ -770,6 +770,54 @@ def test_learning_noise_is_switched_off_after_each_episode():
     assert after == [own] and plant.noise == own  # ... and the plant's own noise back after
 
 
+def _replays(plant, record):
+    """Whether the plant, noise-free, stepped from the record's start with its actions, goes
+    through its states (the record holds the actions the plant got)."""
+    states, _ = plant.rollout(record.states[0], record.actions)
+    return np.allclose(states[0], record.states, atol=1e-9)
+
+
+def test_a_dither_is_applied_clipped_and_recorded():
+    """Oracle: the noise-free plant replays a dithered record from its actions; the dither
+    has the std asked for, stays inside the bounds, and repeats with its seed."""
+    plant, task = rompla.make("cartpole-swingup")
+    high = float(plant.action_high[0])
+
+    def run(force, rng, dither=3.0):
+        return rompla.run_episode(
+            _Idle(None, force), plant, task, seconds=2.0, dither=dither, rng=rng
+        )
+
+    centred = run(0.0, 0)
+    assert _replays(plant, centred)
+    assert np.std(centred.actions) == pytest.approx(3.0, rel=0.15)
+    assert abs(np.mean(centred.actions)) < 3 * 3.0 / np.sqrt(len(centred.actions))
+    np.testing.assert_array_equal(run(0.0, 0).actions, centred.actions)
+    assert not np.array_equal(run(0.0, 1).actions, centred.actions)
+    pushed = run(high - 1.0, 0)  # near the bound: clipped there, as applied
+    assert _replays(plant, pushed)
+    assert pushed.actions.max() == high and np.mean(pushed.actions == high) > 0.2
+    for bad in (-1.0, np.nan, np.ones(2)):
+        with pytest.raises(ValueError, match="dither"):
+            run(0.0, 0, dither=bad)
+
+
+@pytest.mark.parametrize("dither", [False, True])
+def test_a_learning_dither_teaches_the_actions_the_plant_got(dither):
+    """Oracle: the transitions phase 2 learns replay on the noise-free plant with their
+    actions under a learning dither, and do not under the hidden push of the same std."""
+    plant, task = rompla.make("cartpole-swingup")
+    config = Phase2Config(episode_seconds=2.0, learning_noise=2.0, learning_dither=dither)
+    learner = ClosedLoopLearner(
+        plant, task, _Idle(LWPRModel.for_task(plant, task)), config=config, rng=0
+    )
+    learner.episode()
+    record = learner.last_record
+    np.testing.assert_array_equal(learner.data.actions, record.actions)
+    assert _replays(plant, record) is dither
+    assert bool(np.std(record.actions) > 1.0) is dither  # the idle controller asks for 0
+
+
 def test_a_model_plant_steps_as_its_model_does_with_the_plants_noise():
     car = rompla.MountainCarPlant(noise=ProcessNoise(force_std=0.1), rng=5)
     dream = ModelPlant(

@@ -141,8 +141,16 @@ class Phase2Config:
             dreams then vouch for a controller that does not hold.  In a model that is right,
             the first of these episodes holds wider than the real one half the time, and
             none of ``n`` once in ``n + 1``.
-        learning_noise: force-disturbance std during learning episodes (the plant's units), a
-            scalar or one value per actuator; 0 learns in the nominal system.
+        learning_noise: noise std during learning episodes (the plant's units), a scalar or
+            one value per actuator; 0 learns in the nominal system.  It pushes the plant as a
+            force disturbance the model never sees, or with ``learning_dither`` it is added to
+            the controller's action.  The imagined episodes push their model with it.
+        learning_dither: the learning noise is a dither of the controller's action (clipped
+            to the bounds, :func:`~rompla.phases.episodes.run_episode`'s ``dither``), so that
+            the transitions learned hold the action the plant got.  A disturbance the model
+            cannot see is output noise to its regressions, which near a held goal hides the
+            effect of the state the hold keeps small (the pole's lean), and which actions a
+            controller computes from the state cannot separate from it.
         replay_passes: extra passes of the model over all its transitions (phase 2's, and
             the learner's ``learned``) after each episode (LWPR's local regressions converge
             over several passes).
@@ -172,6 +180,7 @@ class Phase2Config:
     imagined_siblings: bool = False
     imagined_calibration: bool = False
     learning_noise: float | tuple[float, ...] = 0.0
+    learning_dither: bool = False
     replay_passes: int = 0
     smoothing_order: int | None = None
     max_goal_lag: float | None = None
@@ -307,12 +316,12 @@ class ClosedLoopLearner:
         self.plant, self.task, self.controller = plant, task, controller
         self.executor = executor
         self.config = config or Phase2Config()
-        if ProcessNoise(force_std=self.config.learning_noise).forced and not hasattr(
-            plant, "set_noise"
-        ):
+        pushed = ProcessNoise(force_std=self.config.learning_noise).forced
+        if pushed and not self.config.learning_dither and not hasattr(plant, "set_noise"):
             raise ValueError(
                 "Phase2Config.learning_noise > 0 needs a plant with set_noise(ProcessNoise) "
-                f"(as rompla's plants have); {type(plant).__name__} has none: use 0"
+                f"(as rompla's plants have); {type(plant).__name__} has none: use 0, or "
+                "learning_dither=True"
             )
         self.rng = as_rng(rng)
         self.callback = callback
@@ -486,7 +495,11 @@ class ClosedLoopLearner:
         """One closed-loop episode, then the model learns its transitions."""
         noise_seed = int(self.rng.integers(2**31))
         first = draw_start(self.task, self.plant, self.rng)
-        with _learning_noise(self.plant, self.config.learning_noise):
+        cfg = self.config
+        push, dither = (
+            (0.0, cfg.learning_noise) if cfg.learning_dither else (cfg.learning_noise, 0.0)
+        )
+        with _learning_noise(self.plant, push):
             self.plant.reset(first, seed=noise_seed)
             start = time.perf_counter()
             judge = self._episode_task()
@@ -494,9 +507,11 @@ class ClosedLoopLearner:
                 self.controller,
                 self.plant,
                 judge,
-                seconds=self.config.episode_seconds,
+                seconds=cfg.episode_seconds,
                 start=first,
-                until_decided=self.config.until_decided,
+                until_decided=cfg.until_decided,
+                dither=dither,
+                rng=noise_seed,
             )
             control_s = time.perf_counter() - start
         lag = self.config.max_goal_lag

@@ -26,7 +26,7 @@ class EpisodeRecord:
     Attributes:
         times: (T+1,), s.
         states: (T+1, nx); ``states[t]`` is the state ``actions[t]`` was chosen for.
-        actions: (T, nu).
+        actions: (T, nu), as applied (with ``run_episode``'s dither).
         reference_indices: (T,) the selected reference index at each step (-1 without one).
         reference_states: (T, nx) the selected reference states (NaN without one).
         tracking_mse: mean over steps of the squared task-weighted, angle-wrapped distance
@@ -61,6 +61,8 @@ def run_episode(
     seconds: float = 10.0,
     start: np.ndarray | None = None,
     until_decided: bool = False,
+    dither: float | np.ndarray = 0.0,
+    rng: np.random.Generator | int | None = None,
 ) -> EpisodeRecord:
     """Run ``controller`` (``reset(state)`` with the first state, ``act(state)``) on ``plant``
     from ``start``.
@@ -80,12 +82,22 @@ def run_episode(
             task holds nothing) is a success, and what follows it is not judged.  A hold to the
             episode's end is decided at its end, so such an episode stops early only when it
             fails.
+        dither: std of a Gaussian added to each of the controller's actions, a scalar or
+            (nu,), in the action's units; the sum, clipped to the plant's action bounds, is
+            applied and recorded: an excitation the record shows, unlike the plant's noise.
+        rng: draws the dither.
 
     Returns:
         The :class:`EpisodeRecord`.
     """
     if not seconds > 0:
         raise ValueError(f"seconds must be > 0, got {seconds!r}")
+    dither = np.asarray(dither, float)
+    if dither.shape not in ((), (plant.action_dim,)) or not np.all(dither >= 0):
+        raise ValueError(
+            f"dither must be >= 0, a scalar or of shape ({plant.action_dim},), got {dither!r}"
+        )
+    dithering, draws = bool(np.any(dither > 0)), as_rng(rng)
     steps = round(seconds / plant.dt)
     decisive = _decisive_steps(task, plant.dt)
     state = plant.reset(task.start if start is None else start)
@@ -98,6 +110,9 @@ def run_episode(
     entry = 0 if until_decided and task.is_goal(state) else None
     for step in range(1, steps + 1):
         action = controller.act(state)
+        if dithering:
+            noisy = action + dither * draws.standard_normal(plant.action_dim)
+            action = np.clip(noisy, plant.action_low, plant.action_high)
         ref_idx.append(-1 if reference is None else reference.index)
         ref_states.append(no_point if reference is None else reference.point)
         state, valid = plant.step(action)
