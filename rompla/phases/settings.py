@@ -194,10 +194,6 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             mse_atol=(MATCH_TOLERANCE / 2) ** 2,
             # Noise is an optional capability of a plant: one without it learns without.
             learning_noise=learning_noise if hasattr(plant, "set_noise") else 0.0,
-            # The learning noise dithers the action the model learns: as a push it never sees,
-            # it hid the pole's lean in the held goal's data, and a model that learned a hold
-            # lost most of the pole's instability (docs/design-notes.md).
-            learning_dither=True,
             # Ten passes over all the model's transitions (phase 1's too: ClosedLoopLearner's
             # ``learned``) after each episode: LWPR's incremental regressions converge slowly
             # along an input that varies little in its receptive field, as the pole's angle
