@@ -147,10 +147,7 @@ class Phase2Config:
             the controller's action.  The imagined episodes push their model with it.
         learning_dither: the learning noise is a dither of the controller's action (clipped
             to the bounds, :func:`~rompla.phases.episodes.run_episode`'s ``dither``), so that
-            the transitions learned hold the action the plant got.  A disturbance the model
-            cannot see is output noise to its regressions, which near a held goal hides the
-            effect of the state the hold keeps small (the pole's lean), and which actions a
-            controller computes from the state cannot separate from it.
+            the transitions learned hold the action the plant got; it needs no ``set_noise``.
         replay_passes: extra passes of the model over all its transitions (phase 2's, and
             the learner's ``learned``) after each episode (LWPR's local regressions converge
             over several passes).
