@@ -66,7 +66,6 @@ __all__ = [
 ]
 
 PENDING = "pending_"  # checkpoint arrays of the held-back transitions
-CHOSEN = "chosen_"  # checkpoint arrays of the transitions with the controllers' actions
 
 
 @dataclass(frozen=True)
@@ -333,11 +332,6 @@ class ClosedLoopLearner:
         # successes' transitions held back while they go on in a row (config.verify_frozen),
         # and the episodes before the first that ran the model as it is
         self.pending = TransitionBuffer.empty(plant.state_dim, plant.action_dim)
-        # every real transition with the action its controller chose (a dither taken off),
-        # on which the stop rule measures the model's errors
-        self.chosen = TransitionBuffer.empty(plant.state_dim, plant.action_dim)
-        if learned is not None:
-            self.chosen.extend(learned.states, learned.actions, learned.next_states)
         self.model_episode = 0
         self.learning_task = _learning_task(task, self.config)
 
@@ -545,9 +539,6 @@ class ClosedLoopLearner:
         summary.successes_in_a_row = previous + 1 if summary.success else 0
         summary.required_in_a_row = self.required_in_a_row()
         new = run_transitions(record.states, record.actions, valid=record.valid)
-        chosen = record.actions if record.dither is None else record.actions - record.dither
-        chose = run_transitions(record.states, chosen, valid=record.valid)
-        self.chosen.extend(chose.states, chose.actions, chose.next_states)
         # The imagined episodes judge the controller learning would return: its model has
         # learned this episode, or, holding a stop's window back (verify_frozen), not.
         if self.config.verify_frozen:
@@ -604,12 +595,10 @@ class ClosedLoopLearner:
 
     def dream_errors(self, model: ForwardModel | None = None) -> ModelErrors | None:
         """The errors the imagined episodes add (``config.imagined_errors``): those of
-        ``model`` (default: the controller's) on every real transition, learned or held back,
-        each against the action its controller chose, so that a dither
-        (``config.learning_dither``) is in them as the push it replaces would be."""
+        ``model`` (default: the controller's) on every real transition, learned or held back."""
         if not self.config.imagined_errors:
             return None
-        real = self.chosen
+        real = self._real()
         if not len(real):
             return None
         model = self.model if model is None else model
@@ -750,7 +739,6 @@ class ClosedLoopLearner:
                 **_library_arrays(self.controller.library),
                 **self.data.arrays(),
                 **self.pending.arrays(prefix=PENDING),
-                **self.chosen.arrays(prefix=CHOSEN),
             },
             rng=self.rng,
             payload={
@@ -811,10 +799,6 @@ class ClosedLoopLearner:
         learner.model_episode = saved.payload.get("model_episode", len(learner.history))
         if PENDING + "states" in saved.arrays:
             learner.pending = TransitionBuffer.from_arrays(saved.arrays, prefix=PENDING)
-        if CHOSEN + "states" in saved.arrays:
-            learner.chosen = TransitionBuffer.from_arrays(saved.arrays, prefix=CHOSEN)
-        else:  # checkpoints from before the dither kept the transitions as chosen
-            learner.chosen = learner._real()
         return learner
 
 

@@ -38,8 +38,6 @@ class EpisodeRecord:
         success: ``reached_goal and balanced and valid``, over the full duration or until the
             outcome was decided (``run_episode``'s ``until_decided``).
         goal_time: time of the first entry into the goal region (NaN if never), s.
-        dither: (T, nu) what ``run_episode``'s dither added to the controller's actions, after
-            the clip (None: no dither); ``actions - dither`` are the controller's.
     """
 
     times: np.ndarray
@@ -53,7 +51,6 @@ class EpisodeRecord:
     valid: bool
     success: bool
     goal_time: float = field(default=np.nan)
-    dither: np.ndarray | None = None
 
 
 def run_episode(
@@ -108,16 +105,14 @@ def run_episode(
         controller.reset(state)
     reference = getattr(controller, "reference", None)
     no_point = np.full(task.state_dim, np.nan)
-    states, actions, ref_idx, ref_states, added = [state], [], [], [], []
+    states, actions, ref_idx, ref_states = [state], [], [], []
     valid, decided = True, False
     entry = 0 if until_decided and task.is_goal(state) else None
     for step in range(1, steps + 1):
         action = controller.act(state)
         if dithering:
-            chosen = np.asarray(action, float)
-            noisy = chosen + dither * draws.standard_normal(plant.action_dim)
+            noisy = action + dither * draws.standard_normal(plant.action_dim)
             action = np.clip(noisy, plant.action_low, plant.action_high)
-            added.append(action - chosen)
         ref_idx.append(-1 if reference is None else reference.index)
         ref_states.append(no_point if reference is None else reference.point)
         state, valid = plant.step(action)
@@ -158,7 +153,6 @@ def run_episode(
         valid=bool(valid),
         success=bool(reached and balanced and complete),
         goal_time=float(first * plant.dt) if reached else np.nan,
-        dither=np.asarray(added).reshape(len(added), -1) if dithering else None,
     )
 
 
