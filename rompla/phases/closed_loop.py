@@ -492,10 +492,8 @@ class ClosedLoopLearner:
         """One closed-loop episode, then the model learns its transitions."""
         noise_seed = int(self.rng.integers(2**31))
         first = draw_start(self.task, self.plant, self.rng)
-        cfg = self.config
-        push, dither = (
-            (0.0, cfg.learning_noise) if cfg.learning_dither else (cfg.learning_noise, 0.0)
-        )
+        noise = self.config.learning_noise
+        push, dither = (0.0, noise) if self.config.learning_dither else (noise, 0.0)
         with _learning_noise(self.plant, push):
             self.plant.reset(first, seed=noise_seed)
             start = time.perf_counter()
@@ -504,9 +502,9 @@ class ClosedLoopLearner:
                 self.controller,
                 self.plant,
                 judge,
-                seconds=cfg.episode_seconds,
+                seconds=self.config.episode_seconds,
                 start=first,
-                until_decided=cfg.until_decided,
+                until_decided=self.config.until_decided,
                 dither=dither,
                 rng=noise_seed,
             )
