@@ -13,6 +13,7 @@ from rompla.control.controller import Controller, load_controller
 from rompla.control.galmpc import GALMPCConfig
 from rompla.control.replanning import Reference
 from rompla.control.smoothing import make_reference
+from rompla.control.tracking import GoalRegulator
 from rompla.learning.data import TransitionBuffer
 from rompla.learning.model import LWPRModel, TrueModel
 from rompla.phases.closed_loop import ClosedLoopLearner, EpisodeSummary, Phase2Config
@@ -816,6 +817,47 @@ def test_a_learning_dither_teaches_the_actions_the_plant_got(dither):
     np.testing.assert_array_equal(learner.data.actions, record.actions)
     assert _replays(plant, record) is dither
     assert bool(np.std(record.actions) > 1.0) is dither  # the idle controller asks for 0
+
+
+class _IdleAgainst(_Idle):
+    """An idle controller whose goal, in its regulator's model ``x' = x + 0.1 (u - steady)``,
+    needs the action ``steady`` to hold."""
+
+    def __init__(self, model, steady, bounds):
+        super().__init__(model)
+        drift = TrueModel(
+            lambda x, u: x + 0.1 * (u - steady),
+            state_dim=1,
+            action_dim=1,
+            dt=0.1,
+            periodic=np.zeros(1, bool),
+        )
+        self.regulator = GoalRegulator(
+            drift, np.zeros(1), weights=np.ones(1), action_low=bounds[0], action_high=bounds[1],
+            periods=10,
+        )  # fmt: skip
+
+    def goal_regulator(self):
+        return self.regulator
+
+
+@pytest.mark.parametrize("steady", [0.0, -1.0, 4.0])
+def test_the_learning_noise_is_a_dither_where_the_goal_needs_a_steady_action(steady):
+    """Oracle: ``dither_steady`` 0.25 of the cart-pole's 10 N half-range dithers the episode
+    (its record replays on the noise-free plant) where the goal needs 4 N, and pushes it
+    where it needs 0 or 1 N."""
+    plant, task = rompla.make("cartpole-swingup")
+    bounds = (plant.action_low, plant.action_high)
+    controller = _IdleAgainst(LWPRModel.for_task(plant, task), steady, bounds)
+    assert controller.regulator.steady_fraction_ == pytest.approx(abs(steady) / 10)
+    config = Phase2Config(episode_seconds=1.0, learning_noise=2.0, dither_steady=0.25)
+    learner = ClosedLoopLearner(plant, task, controller, config=config, rng=0)
+    summary = learner.episode()
+    dithered = abs(steady) >= 2.5
+    assert summary.dithered is dithered
+    assert _replays(plant, learner.last_record) is dithered
+    with pytest.raises(ValueError, match="dither_steady"):
+        Phase2Config(dither_steady=-0.1)
 
 
 def test_a_model_plant_steps_as_its_model_does_with_the_plants_noise():

@@ -524,28 +524,106 @@ def _lean_task(goal):
     return task, Bounds([-2.0], [2.0], [-np.inf, -10.0], [np.inf, 10.0])
 
 
-def test_goal_feedback_holds_an_unstable_pose_on_a_budget_the_search_alone_cannot():
-    model, goal = _leaning_pendulum(), np.array([0.6, 0.0])
+def _held(
+    goal: np.ndarray,
+    config: GALMPCConfig,
+    *,
+    model: TrueModel | None = None,
+    steps: int = 30,
+    push: float = 0.05,
+) -> tuple[GALMPC, np.ndarray, np.ndarray]:
+    """A controller of ``model`` (default the true one) holding the leaning pendulum at
+    ``goal`` for ``steps`` periods, a noise of std ``push`` on its rate: the controller, its
+    actions and the angles."""
+    truth = _leaning_pendulum()
     task, bounds = _lean_task(goal)
+    controller = GALMPC(
+        model or truth, task, np.zeros(1), goal[None], bounds=bounds, config=config, rng=0
+    )
+    noise = np.random.default_rng(1)
+    x, actions, angles = goal.copy(), [], []
+    for _ in range(steps):
+        u = controller.act(x)
+        x = truth.predict_next(x[None], u[None])[0] + [0.0, noise.normal(0.0, push)]
+        actions.append(u[0])
+        angles.append(x[0])
+    return controller, np.array(actions), np.array(angles)
+
+
+def test_goal_feedback_holds_an_unstable_pose_on_a_budget_the_search_alone_cannot():
+    goal = np.array([0.6, 0.0])
     errors, means = [], []
     for feedback in (False, True):
         # one generation a step, the default horizon GA's budget
-        config = GALMPCConfig(goal_feedback=feedback)
-        controller = GALMPC(
-            model, task, np.zeros(1), goal[None], bounds=bounds, config=config, rng=0
-        )
-        noise = np.random.default_rng(1)
-        x, actions, angles = goal.copy(), [], []
-        for _ in range(200):
-            u = controller.act(x)
-            x = model.predict_next(x[None], u[None])[0] + [0.0, noise.normal(0.0, 0.05)]
-            actions.append(u[0])
-            angles.append(x[0])
-        errors.append(np.abs(np.array(angles) - goal[0]).max())
+        _, actions, angles = _held(goal, GALMPCConfig(goal_feedback=feedback), steps=200)
+        errors.append(np.abs(angles - goal[0]).max())
         means.append(np.mean(actions))
     assert errors[0] > 1.0  # the search alone lets it fall
     assert errors[1] < 0.25, errors
     assert means[1] == pytest.approx(-2 * np.sin(0.6), abs=0.1)
+
+
+@pytest.mark.parametrize("lean", [0.0, 0.6])
+def test_goal_feedback_is_offered_only_where_the_goal_needs_a_steady_action(lean):
+    """Upright the pendulum needs no steady action, leant at 0.6 rad 56 % of the half-range
+    (-2 sin 0.6 of 2): with ``goal_feedback_steady`` 0.25 the controller acts as without the
+    feedback plan upright, and as with it leant."""
+    goal = np.array([lean, 0.0])
+    _, ruled, _ = _held(goal, GALMPCConfig(goal_feedback=True, goal_feedback_steady=0.25))
+    _, offered, _ = _held(goal, GALMPCConfig(goal_feedback=True))
+    _, searched, _ = _held(goal, GALMPCConfig(goal_feedback=False))
+    assert not np.array_equal(offered, searched)  # the plan changes the actions either way
+    np.testing.assert_array_equal(ruled, offered if lean else searched)
+
+
+def _weak_leaning_pendulum(dt=0.05):
+    """The leaning pendulum as a model that underrates gravity (8 for 10): it says holding
+    it at ``q`` takes ``-1.6 sin q``, and a model input offset by ``0.4 sin q`` is exact."""
+
+    def step(x, u):
+        w = x[:, 1] + dt * (8 * np.sin(x[:, 0]) + 5 * u[:, 0])
+        return np.stack([x[:, 0] + dt * w, w], axis=1)
+
+    return TrueModel(step, state_dim=2, action_dim=1, dt=dt, periodic=np.array([True, False]))
+
+
+def _held_with_a_weak_model(goal: np.ndarray, config: GALMPCConfig) -> tuple[GALMPC, np.ndarray]:
+    """A controller of the weak model holding the true leaning pendulum at ``goal`` for 300
+    periods without noise: it and the angles."""
+    controller, _, angles = _held(goal, config, model=_weak_leaning_pendulum(), steps=300, push=0.0)
+    return controller, angles
+
+
+def test_goal_offset_holds_the_goal_with_a_model_wrong_about_the_steady_action():
+    """Integral action: without the offset the weak model holds the pendulum off its goal;
+    with it the offset converges to the model's error there and the angle to the goal."""
+    goal = np.array([0.6, 0.0])
+    options = {"goal_feedback": True, "goal_feedback_steady": 0.25}
+    _, off = _held_with_a_weak_model(goal, GALMPCConfig(**options))
+    controller, on = _held_with_a_weak_model(goal, GALMPCConfig(**options, goal_offset=True))
+    assert np.mean(off[-100:] - goal[0]) > 0.05  # it sags towards the fall
+    assert np.abs(on[-100:] - goal[0]).max() < 0.01
+    assert controller.offset[0] == pytest.approx(0.4 * np.sin(0.6), abs=0.01)
+
+
+def test_goal_offset_is_estimated_only_where_the_goal_needs_a_steady_action():
+    """Upright, the pendulum needs no steady action: the controller acts as without the
+    option and estimates nothing; a reset forgets the estimate."""
+    upright = np.array([0.0, 0.0])
+    options = {"goal_feedback": True, "goal_feedback_steady": 0.25}
+    _, plain, _ = _held(upright, GALMPCConfig(**options))
+    _, ruled, _ = _held(upright, GALMPCConfig(**options, goal_offset=True))
+    np.testing.assert_array_equal(ruled, plain)
+    controller, _ = _held_with_a_weak_model(
+        np.array([0.6, 0.0]), GALMPCConfig(goal_feedback_steady=0.25, goal_offset=True)
+    )
+    assert controller.offset[0] > 0.1  # without the feedback plan too
+    np.testing.assert_array_equal(controller.reset().offset, [0.0])
+
+
+def test_goal_feedback_steady_must_be_a_fraction_of_at_least_zero():
+    with pytest.raises(ValueError, match="goal_feedback_steady"):
+        GALMPCConfig(goal_feedback_steady=-0.1)
 
 
 def test_goal_feedback_steps_aside_where_the_model_cannot_say():

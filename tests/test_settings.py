@@ -83,6 +83,14 @@ def test_derived_time_scale_and_noise_follow_the_plant_and_task():
     # a tenth of each motor's half-range, and the GA's generations per action dimension
     assert a.phase2.learning_noise == pytest.approx((0.6, 0.3))
     assert a.phase2.mpc.horizon_ga.max_generations == 2 * s.phase2.mpc.horizon_ga.max_generations
+    # a goal that needs a quarter of the half-range to hold: a dither, and the feedback plan
+    for x in (s, a):
+        assert x.phase2.dither_steady == x.phase2.mpc.goal_feedback_steady == 0.25
+        assert x.phase2.mpc.goal_feedback and x.phase2.mpc.goal_offset
+        assert not x.phase2.learning_dither
+    # ... where the task holds its goal: the mountain car's flag is only reached
+    assert c.phase2.dither_steady is None
+    assert not (c.phase2.mpc.goal_feedback or c.phase2.mpc.goal_offset)
     # two links in series: phase 1 executes with feedback; one link as the paper does
     assert (a.kipla.execution, s.kipla.execution, c.kipla.execution) == (
         "feedback",

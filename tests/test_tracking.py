@@ -162,6 +162,7 @@ def test_goal_regulator_finds_the_steady_action_and_the_infinite_horizon_gain():
         periods=300,
     )
     np.testing.assert_allclose(reg.action_star_, steady, atol=1e-8)
+    assert reg.steady_fraction_ == pytest.approx(max(0.7 / 2, 1.1 / 3))
     np.testing.assert_allclose(reg.A_, A, atol=1e-8)
     np.testing.assert_allclose(reg.B_, B, atol=1e-8)
     Q = np.diag(weights**2)
@@ -189,6 +190,7 @@ def test_goal_regulator_keeps_the_steady_action_inside_the_bounds_and_checks_its
     kwargs = dict(weights=np.ones(3), action_low=low, action_high=high, periods=50)
     reg = GoalRegulator(model, goal, **kwargs)
     assert reg.action_star_[0] == pytest.approx(2.0)
+    assert reg.steady_fraction_ == pytest.approx(1.0)  # held at the limit
     with pytest.raises(ValueError, match=r"goal must have shape \(3,\)"):
         GoalRegulator(model, goal[:2], **kwargs)
     with pytest.raises(ValueError, match="periods"):

@@ -41,7 +41,7 @@ from rompla.control.tracking import GoalRegulator
 from rompla.learning.model import ForwardModel, TrueModel, rollout
 from rompla.plants.base import Bounds, Plant
 from rompla.tasks.task import Task
-from rompla.utils import as_rng, check_finite
+from rompla.utils import as_rng, check_finite, wrap_angles
 
 __all__ = ["GALMPC", "MODES", "GALMPCConfig", "TrackingCost"]
 
@@ -83,6 +83,18 @@ class GALMPCConfig:
             the model's linearisation there, at the steady action the model says holds it
             (:class:`~rompla.control.tracking.GoalRegulator`, over the horizon, computed once
             per episode); the cost decides whether it wins.
+        goal_feedback_steady: the feedback plan is offered only in an episode whose model
+            says the goal needs a steady action of at least this fraction of the half-range
+            (``GoalRegulator.steady_fraction_``: an arm held against gravity, not a pole
+            balanced upright); 0: in every episode.
+        goal_offset: in horizon mode, once the goal is the target and where the feedback plan
+            would be offered (``goal_feedback_steady``, whether or not ``goal_feedback`` is
+            on), the plans are predicted with an action offset that explains the model's
+            one-step errors there: each error's least-squares action through the goal
+            linearisation's ``B_``, added at a ``1 / horizon_steps`` share (an exponential
+            average over the horizon), the offset kept within the half-range.  Integral
+            action: a model a little wrong about the steady action holds the goal without a
+            steady offset.
     """
 
     mode: str = "horizon"
@@ -103,6 +115,8 @@ class GALMPCConfig:
     finish_in_goal: bool = True
     latency_s: float | None = None
     goal_feedback: bool = False
+    goal_feedback_steady: float = 0.0
+    goal_offset: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -118,7 +132,7 @@ class GALMPCConfig:
             value = getattr(self, name)
             if int(value) != value or value < 1:
                 raise ValueError(f"GALMPCConfig.{name} must be an integer >= 1, got {value!r}")
-        for name in ("K", "rail_penalty", "search_window"):
+        for name in ("K", "rail_penalty", "search_window", "goal_feedback_steady"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"GALMPCConfig.{name} must be finite and >= 0, got {value!r}")
@@ -239,6 +253,8 @@ class GALMPC:
         last_mode: ``"one_step"`` or ``"horizon"``, the mode the last :meth:`act` ran.
         last_prediction: predicted next state under the chosen action, (nx,).
         last_plan: in horizon mode, the best plan's action for each predicted period, (T, nu).
+        offset: (nu,) the action offset ``config.goal_offset`` has estimated this episode
+            (zeros before it acts).
 
     Raises:
         ValueError: shapes that do not match the model, bad bounds or references.
@@ -370,6 +386,9 @@ class GALMPC:
         self._phase = 0  # control periods already spent in the first (time-anchored) block
         # goal_feedback's law, once per episode (False: the model could not give one)
         self._regulator: GoalRegulator | bool | None = None
+        # goal_offset's estimate, and the state the model expected after the last action
+        self.offset = np.zeros(self.nu)
+        self._offset_prediction: np.ndarray | None = None
         # Fresh optimizers too: an episode then depends only on the generator's state, so a
         # controller saved or checkpointed between episodes continues identically.
         self._opt_one: GeneticOptimizer | None = None
@@ -510,13 +529,19 @@ class GALMPC:
         else:
             opt.reset(candidates=self._plan, costs=self._plan_costs)
         best_predicted = None
+        at_goal = self.reference.index == self.reference.last
+        offset = self._goal_offset(state) if cfg.goal_offset and at_goal else None
         for g in self._generations(ga):
             plans = opt.ask()
-            if g == 0 and cfg.goal_feedback and self.reference.index == self.reference.last:
+            if g == 0 and cfg.goal_feedback and at_goal:
                 feedback = self._goal_feedback_plan(state)
                 if feedback is not None:
+                    if offset is not None:
+                        low, high = self.bounds.action_low, self.bounds.action_high
+                        feedback = np.clip(feedback - offset, low, high)
                     plans[-1] = feedback  # the last is never an elite
-            costs, predicted = self.population_cost(state, plans, targets)
+            inputs = plans if offset is None else plans + offset
+            costs, predicted = self.population_cost(state, inputs, targets)
             f_before = opt.result.f_best
             opt.tell(plans, costs)
             if opt.result.f_best < f_before:
@@ -526,6 +551,10 @@ class GALMPC:
         self.last_prediction = None if best_predicted is None else best_predicted.copy()
         self.last_plan = result.x_best[self._block_of_step()]
         action = result.x_best[0].copy()
+        self._offset_prediction = None
+        if offset is not None:
+            inputs = (action + offset)[None]
+            self._offset_prediction = self.model.predict_next(state[None], inputs)[0]
         # Warm start of the next step: the last generation, shifted by one control period.
         plans, costs = opt.last_generation
         self._phase += 1
@@ -535,12 +564,11 @@ class GALMPC:
         self._plan, self._plan_costs = plans, costs
         return action
 
-    def _goal_feedback_plan(self, state: np.ndarray) -> np.ndarray | None:
-        """The goal regulator's plan as blocks (H, nu): its action now for the first block
-        (the action applied if it wins), the mean of its later actions for the others.  None
-        when the model cannot say (its prediction at the goal not finite): the search goes
-        on alone this episode."""
-        steps = self.config.horizon_steps
+    def goal_regulator(self) -> GoalRegulator | None:
+        """The LQR feedback to the goal on the model's linearisation there
+        (:class:`~rompla.control.tracking.GoalRegulator`, over the horizon, in the cost's
+        metric), computed once per episode; None where the model cannot say (its prediction
+        at the goal not finite)."""
         if self._regulator is None:
             try:
                 self._regulator = GoalRegulator(
@@ -549,13 +577,45 @@ class GALMPC:
                     weights=self.cost.weights,
                     action_low=self.bounds.action_low,
                     action_high=self.bounds.action_high,
-                    periods=steps,
+                    periods=self.config.horizon_steps,
                 )
             except ValueError:
                 self._regulator = False
-        if self._regulator is False:
+        return self._regulator or None
+
+    def _steady_regulator(self) -> GoalRegulator | None:
+        """The :meth:`goal_regulator` where the model says the goal needs a steady action of at
+        least ``config.goal_feedback_steady``, else None."""
+        regulator = self.goal_regulator()
+        if regulator is None or regulator.steady_fraction_ < self.config.goal_feedback_steady:
             return None
-        actions = self._regulator.plan(state, steps)
+        return regulator
+
+    def _goal_offset(self, state: np.ndarray) -> np.ndarray | None:
+        """``config.goal_offset``'s estimate (nu,), updated by the error of the model's last
+        prediction at ``state``; None where the goal needs no steady action."""
+        regulator = self._steady_regulator()
+        if regulator is None:
+            return None
+        if self._offset_prediction is not None:
+            w = self.cost.weights
+            error = wrap_angles(state - self._offset_prediction, regulator.periodic) * w
+            step = np.linalg.lstsq(w[:, None] * regulator.B_, error, rcond=None)[0]
+            half = 0.5 * (self.bounds.action_high - self.bounds.action_low)
+            self.offset = np.clip(self.offset + step / self.config.horizon_steps, -half, half)
+        return self.offset
+
+    def _goal_feedback_plan(self, state: np.ndarray) -> np.ndarray | None:
+        """The goal regulator's plan as blocks (H, nu): its action now for the first block
+        (the action applied if it wins), the mean of its later actions for the others.  None
+        when the model cannot say (no :meth:`goal_regulator`) or says the goal needs less
+        steady action than ``config.goal_feedback_steady``: the search goes on alone this
+        episode."""
+        regulator = self._steady_regulator()
+        if regulator is None:
+            return None
+        steps = self.config.horizon_steps
+        actions = regulator.plan(state, steps)
         blocks = self._block_of_step()
         plan = np.stack(
             [actions[blocks == b].mean(axis=0) for b in range(self.config.horizon_blocks)]

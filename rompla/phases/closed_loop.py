@@ -148,6 +148,13 @@ class Phase2Config:
         learning_dither: the learning noise is a dither of the controller's action (clipped
             to the bounds, :func:`~rompla.phases.episodes.run_episode`'s ``dither``), so that
             the transitions learned hold the action the plant got; it needs no ``set_noise``.
+        dither_steady: the learning noise is a dither (as with ``learning_dither``) in an
+            episode whose controller's model says the goal needs a steady action of at least
+            this fraction of the half-range (:meth:`~rompla.control.galmpc.GALMPC.goal_regulator`'s
+            ``steady_fraction_``: an arm held against gravity); None: ``learning_dither``
+            alone decides.  An unseen push is in the model's errors on its transitions, which
+            the stop rule's dreams add to their own push: they count it twice, which a hold
+            near a motor's limit does not bear.
         replay_passes: extra passes of the model over all its transitions (phase 2's, and
             the learner's ``learned``) after each episode (LWPR's local regressions converge
             over several passes).
@@ -178,6 +185,7 @@ class Phase2Config:
     imagined_calibration: bool = False
     learning_noise: float | tuple[float, ...] = 0.0
     learning_dither: bool = False
+    dither_steady: float | None = None
     replay_passes: int = 0
     smoothing_order: int | None = None
     max_goal_lag: float | None = None
@@ -205,6 +213,8 @@ class Phase2Config:
             raise ValueError(f"replay_passes must be >= 0, got {self.replay_passes}")
         if self.success_hold is not None and not self.success_hold > 0:
             raise ValueError(f"success_hold must be > 0 or None, got {self.success_hold}")
+        if self.dither_steady is not None and not self.dither_steady >= 0:
+            raise ValueError(f"dither_steady must be >= 0 or None, got {self.dither_steady}")
         if self.max_goal_lag is not None and not self.max_goal_lag >= 0:
             raise ValueError(f"max_goal_lag must be >= 0 or None, got {self.max_goal_lag}")
 
@@ -257,6 +267,8 @@ class EpisodeSummary:
     pending_steps: int = 0
     # judged on the task's own hold, not Phase2Config.success_hold's
     full_hold: bool = True
+    # the learning noise was a dither of the actions, not a push (Phase2Config.dither_steady)
+    dithered: bool = False
 
 
 @dataclass(frozen=True)
@@ -493,7 +505,8 @@ class ClosedLoopLearner:
         noise_seed = int(self.rng.integers(2**31))
         first = draw_start(self.task, self.plant, self.rng)
         noise = self.config.learning_noise
-        push, dither = (0.0, noise) if self.config.learning_dither else (noise, 0.0)
+        dithered = self._dithered()
+        push, dither = (0.0, noise) if dithered else (noise, 0.0)
         with _learning_noise(self.plant, push):
             self.plant.reset(first, seed=noise_seed)
             start = time.perf_counter()
@@ -530,6 +543,7 @@ class ClosedLoopLearner:
             replans=len(getattr(self.controller, "episode_replans", ())),
             diverged=bool(getattr(self.controller, "episode_diverged", False)),
             full_hold=judge is self.task,
+            dithered=dithered,
             hold_spread=_finite(hold_spread(record, self.task, self.learning_task.hold.seconds)),
         )
         self.history.append(summary)
@@ -560,6 +574,15 @@ class ClosedLoopLearner:
         if self.callback is not None:
             self.callback(self, summary, record)
         return summary
+
+    def _dithered(self) -> bool:
+        """Whether this episode's learning noise is a dither (``config.learning_dither``, or
+        ``config.dither_steady`` and the steady action the model says the goal needs)."""
+        threshold = self.config.dither_steady
+        if self.config.learning_dither or threshold is None:
+            return self.config.learning_dither
+        regulator = self.controller.goal_regulator()
+        return regulator is not None and regulator.steady_fraction_ >= threshold
 
     def _real(self) -> TransitionBuffer:
         """Every real transition the learner holds, learned or held back."""

@@ -4,15 +4,13 @@
 and sampling box, and (for MJCF plants) the model's structure (:mod:`rompla.learning.structure`).
 Its rules, each in a sentence (the findings behind them are in ``docs/design-notes.md``):
 
-- an action is held, in planning and in GAL-MPC's blocks, for a hundredth of the task's horizon,
-  at least one control period;
+- an action is held (planning, GAL-MPC's blocks) a hundredth of the horizon, at least a period;
 - a phase-1 execution that matched its plan but ended just outside the goal goes on by a plan
   from where it ended (two at most); phase 1 executes the shortest of five plans;
 - phase 1 executes its plans open loop, with feedback around them where two or more hinged
   links are in series (:func:`~rompla.learning.structure.hinges_in_series`);
 - GAL-MPC's GA, warm-started from step to step, runs thirty generations per held action and
-  per action dimension (six a control step on the paper's cart-pole, three at dm_control's
-  10 ms periods);
+  per action dimension (six a control step on the paper's cart-pole);
 - a phase-2 episode ends once its outcome is decided (the hold broke, or it passed); a learning
   episode's hold lasts three tenths of the task's horizon, and only the stop rule's imagined
   episodes judge the task's own;
@@ -21,13 +19,15 @@ Its rules, each in a sentence (the findings behind them are in ``docs/design-not
   episodes in the learned model, its local bias added, and twenty in sibling models confirm;
 - phase 2's model makes ten passes over all its transitions after each episode, and learns under
   a force disturbance of a tenth of each actuator's half-range;
+- where a held goal needs a steady action of a quarter of the half-range or more (the model says:
+  an arm against gravity), that noise is a dither; GAL-MPC adds LQR feedback and integral action;
 - budgets scale with the problem: planner nodes with the held actions a horizon spans, KiPLA
   iterations and phase-2 episodes with the model's input dimension;
 - a controller reset away from its references regulates if the model says it can, else re-plans;
 - everything else is in normalised units (sampling half-widths, the task's weighted metric).
 
-A run may carry explicit settings instead (:class:`Settings`, or a JSON or TOML file read by
-:func:`load_settings`); ``rompla learn`` writes the settings it used to ``settings.json``.
+Explicit settings (:class:`Settings`, a JSON or TOML file: :func:`load_settings`) replace them;
+``rompla learn`` writes the settings it used to ``settings.json``.
 """
 
 from __future__ import annotations
@@ -71,6 +71,7 @@ GA_GENERATIONS_PER_HOLD = 30
 FINISHES = 2
 PHASE2_REPLAY_PASSES = 10
 IMAGINED_EPISODES = 20
+STEADY_GOAL_FRACTION = 0.25
 SUCCESSES_AFTER_FAILURE = 3
 
 
@@ -142,6 +143,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
     # A tenth of each actuator's half-range (one number where they are all alike).
     noise = NOISE_FRACTION_OF_ACTION * (np.asarray(plant.action_high) - plant.action_low) / 2
     learning_noise = float(noise[0]) if np.all(noise == noise[0]) else tuple(noise.tolist())
+    held = bool(task.hold.names)  # reaching the mountain car's flag holds nothing
     # Goal-biased selection aims at a random point of the goal box, not its centre, and 16
     # expansions share each model call (see `rompla bench planner`).
     planner = BlindRRTConfig(
@@ -194,6 +196,13 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             mse_atol=(MATCH_TOLERANCE / 2) ** 2,
             # Noise is an optional capability of a plant: one without it learns without.
             learning_noise=learning_noise if hasattr(plant, "set_noise") else 0.0,
+            # A goal held against a steady action (gravity on an arm) is held near a motor's
+            # limit: there the dreams must not count the learning noise twice (a push the
+            # model never saw is in its errors, and they push again); random action blocks
+            # find the steady feedback only roughly; and a model a little wrong about the
+            # steady action holds it off the goal without integral action.  Upright poles need
+            # none of it.
+            dither_steady=STEADY_GOAL_FRACTION if held else None,
             # Ten passes over all the model's transitions (phase 1's too: ClosedLoopLearner's
             # ``learned``) after each episode: LWPR's incremental regressions converge slowly
             # along an input that varies little in its receptive field, as the pole's angle
@@ -208,6 +217,9 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
                 mode="horizon",
                 K=0.0,
                 block_steps=steps,
+                goal_feedback=held,
+                goal_feedback_steady=STEADY_GOAL_FRACTION,
+                goal_offset=held,
                 horizon_ga=replace(
                     GALMPCConfig().horizon_ga,
                     max_generations=generations * plant.action_dim,
