@@ -621,6 +621,64 @@ def test_goal_offset_is_estimated_only_where_the_goal_needs_a_steady_action():
     np.testing.assert_array_equal(controller.reset().offset, [0.0])
 
 
+_HOLDING = {"goal_feedback": True, "goal_feedback_steady": 0.25, "goal_offset": True}
+
+
+def test_goal_hold_acts_on_the_feedback_alone_inside_the_goal_region():
+    """Leant at 0.6 rad: after a horizon inside the goal region the action is the regulator's
+    less the offset, with no generation run, and the hold is stiller than the search's
+    (smaller action steps and angle errors); outside the region the GA searches again."""
+    goal = np.array([0.6, 0.0])
+    after = GALMPCConfig().horizon_steps + 10
+    _, searched, searched_angles = _held(goal, GALMPCConfig(**_HOLDING), steps=200)
+    controller, held, held_angles = _held(goal, GALMPCConfig(**_HOLDING, goal_hold=True), steps=200)
+    assert np.std(np.diff(held[after:])) < 0.6 * np.std(np.diff(searched[after:]))
+    errors = [np.abs(q[after:] - goal[0]).max() for q in (held_angles, searched_angles)]
+    assert errors[0] < 0.5 * errors[1], errors
+    inside = goal + np.array([0.03, 0.1])
+    action = controller.act(inside)
+    feedback = controller.goal_regulator().action(inside) - controller.offset
+    np.testing.assert_allclose(action, np.clip(feedback, -2.0, 2.0), rtol=0, atol=1e-12)
+    assert controller.last_generations == 0
+    controller.act(goal + np.array([0.3, 0.0]))  # outside the goal's 0.1 rad
+    assert controller.last_generations == GALMPCConfig().horizon_ga.max_generations
+
+
+def _biased_upright_pendulum(dt=0.05):
+    """The leaning pendulum as a model with a bias on its rate: it says holding it upright
+    takes -1.2 (60 % of the half-range), where the truth needs nothing."""
+
+    def step(x, u):
+        w = x[:, 1] + dt * (10 * np.sin(x[:, 0]) + 5 * u[:, 0] + 6.0)
+        return np.stack([x[:, 0] + dt * w, w], axis=1)
+
+    return TrueModel(step, state_dim=2, action_dim=1, dt=dt, periodic=np.array([True, False]))
+
+
+def test_goal_hold_changes_nothing_where_the_plant_needs_no_steady_action():
+    """Upright the pendulum needs no steady action: with the true model the rule never holds
+    by feedback, acting as without the option."""
+    upright = np.array([0.0, 0.0])
+    _, plain, _ = _held(upright, GALMPCConfig(**_HOLDING), steps=100)
+    _, ruled, _ = _held(upright, GALMPCConfig(**_HOLDING, goal_hold=True), steps=100)
+    np.testing.assert_array_equal(ruled, plain)
+
+
+def test_goal_hold_hands_back_to_the_search_once_the_offset_corrects_the_model():
+    """A model that says holding the upright pendulum takes 60 % of the half-range: the
+    feedback acts from the first step, the offset corrects the model (to -1.2), and the
+    search then holds the pendulum inside the goal region."""
+    upright, config = np.array([0.0, 0.0]), GALMPCConfig(**_HOLDING, goal_hold=True)
+    options = {"model": _biased_upright_pendulum(), "push": 0.0}
+    first, _, _ = _held(upright, config, steps=1, **options)
+    assert first.goal_regulator().steady_fraction_ == pytest.approx(0.6)
+    assert first.last_generations == 0
+    controller, _, angles = _held(upright, config, steps=300, **options)
+    assert controller.offset[0] == pytest.approx(-1.2, abs=0.01)
+    assert controller.last_generations == config.horizon_ga.max_generations
+    assert np.abs(angles[-40:]).max() < 0.1
+
+
 def test_goal_feedback_steady_must_be_a_fraction_of_at_least_zero():
     with pytest.raises(ValueError, match="goal_feedback_steady"):
         GALMPCConfig(goal_feedback_steady=-0.1)

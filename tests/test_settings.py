@@ -86,11 +86,11 @@ def test_derived_time_scale_and_noise_follow_the_plant_and_task():
     # a goal that needs a quarter of the half-range to hold: a dither, and the feedback plan
     for x in (s, a):
         assert x.phase2.dither_steady == x.phase2.mpc.goal_feedback_steady == 0.25
-        assert x.phase2.mpc.goal_feedback and x.phase2.mpc.goal_offset
+        assert x.phase2.mpc.goal_feedback and x.phase2.mpc.goal_offset and x.phase2.mpc.goal_hold
         assert not x.phase2.learning_dither
     # ... where the task holds its goal: the mountain car's flag is only reached
     assert c.phase2.dither_steady is None
-    assert not (c.phase2.mpc.goal_feedback or c.phase2.mpc.goal_offset)
+    assert not (c.phase2.mpc.goal_feedback or c.phase2.mpc.goal_offset or c.phase2.mpc.goal_hold)
     # two links in series: phase 1 executes with feedback; one link as the paper does
     assert (a.kipla.execution, s.kipla.execution, c.kipla.execution) == (
         "feedback",

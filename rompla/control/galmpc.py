@@ -95,6 +95,13 @@ class GALMPCConfig:
             average over the horizon), the offset kept within the half-range.  Integral
             action: a model a little wrong about the steady action holds the goal without a
             steady offset.
+        goal_hold: in horizon mode, once the goal is the target and the state is inside the
+            goal region, where the feedback plan would be offered (``goal_feedback_steady``)
+            and the steady action less ``goal_offset``'s estimate needs that much too, the
+            action is the LQR feedback's alone (less the offset) and the GA does not run; it
+            searches again, from a cold start, once the state leaves the region or the
+            offset says the goal needs less.  A search of random action blocks, whose best
+            plan differs from step to step, shakes a hold that the feedback keeps still.
     """
 
     mode: str = "horizon"
@@ -117,6 +124,7 @@ class GALMPCConfig:
     goal_feedback: bool = False
     goal_feedback_steady: float = 0.0
     goal_offset: bool = False
+    goal_hold: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -528,9 +536,13 @@ class GALMPC:
             )
         else:
             opt.reset(candidates=self._plan, costs=self._plan_costs)
-        best_predicted = None
         at_goal = self.reference.index == self.reference.last
         offset = self._goal_offset(state) if cfg.goal_offset and at_goal else None
+        if cfg.goal_hold and at_goal and self.task.is_goal(state):
+            held = self._hold(state, offset)
+            if held is not None:
+                return held
+        best_predicted = None
         for g in self._generations(ga):
             plans = opt.ask()
             if g == 0 and cfg.goal_feedback and at_goal:
@@ -562,6 +574,28 @@ class GALMPC:
             self._phase = 0
             plans = np.concatenate([plans[:, 1:], plans[:, -1:]], axis=1)
         self._plan, self._plan_costs = plans, costs
+        return action
+
+    def _hold(self, state: np.ndarray, offset: np.ndarray | None) -> np.ndarray | None:
+        """``config.goal_hold``'s action (nu,) at ``state``: the steady regulator's, less the
+        ``offset``; None where the goal needs no steady action, as the model says or as the
+        offset corrects it.  The GA's population is dropped, so that the search resumes from
+        a cold start."""
+        regulator = self._steady_regulator()
+        if regulator is None:
+            return None
+        shift = np.zeros(self.nu) if offset is None else offset
+        # the plant's steady action, as the offset corrects the model's
+        steady = regulator.fraction(regulator.action_star_ - shift)
+        if steady < self.config.goal_feedback_steady:
+            return None
+        low, high = self.bounds.action_low, self.bounds.action_high
+        plan = np.clip(regulator.plan(state, self.config.horizon_steps) - shift, low, high)
+        action = plan[0].copy()
+        predicted = self.model.predict_next(state[None], (action + shift)[None])[0]
+        self.last_cost, self.last_plan, self.last_prediction = np.nan, plan, predicted
+        self._offset_prediction = None if offset is None else predicted
+        self._plan, self.last_generations = None, 0
         return action
 
     def goal_regulator(self) -> GoalRegulator | None:

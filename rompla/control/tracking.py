@@ -173,8 +173,7 @@ class GoalRegulator:
 
     Attributes:
         action_star_: (nu,) the steady action.
-        steady_fraction_: the largest of its distances from the middle of the action range,
-            each in its dimension's half-range (0 for a pole balanced upright; near 1 for a
+        steady_fraction_: its :meth:`fraction` (0 for a pole balanced upright; near 1 for a
             hold at a motor's limit).
         gain_: (nu, nx) the feedback gain.
         A_, B_: the linearisation at ``(goal, action_star_)``, (nx, nx) and (nx, nu).
@@ -222,12 +221,20 @@ class GoalRegulator:
             du = np.linalg.lstsq(weights[:, None] * B, -weights * drift, rcond=None)[0]
             u = np.clip(u + du, self.low, self.high)
         self.action_star_ = u
-        self.steady_fraction_ = float(np.max(np.abs(u - 0.5 * (self.low + self.high)) / half))
+        self.steady_fraction_ = self.fraction(u)
         self.A_, self.B_ = linear(u)
         R = np.diag(cfg.action_weight / half**2)
         A = np.broadcast_to(self.A_, (int(periods), *self.A_.shape))
         B = np.broadcast_to(self.B_, (int(periods), *self.B_.shape))
         self.gain_ = lqr_gains(A, B, np.diag(weights**2), R)[0]
+
+    def fraction(self, action: np.ndarray) -> float:
+        """The largest of an action's (nu,) distances from the middle of the action range, each
+        in its dimension's half-range."""
+        half = 0.5 * (self.high - self.low)
+        return float(
+            np.max(np.abs(np.asarray(action, float) - 0.5 * (self.low + self.high)) / half)
+        )
 
     def action(self, state: np.ndarray) -> np.ndarray:
         """The action (nu,) at ``state`` (nx,), clipped to the bounds."""

@@ -19,8 +19,8 @@ Its rules, each in a sentence (the findings behind them are in ``docs/design-not
   episodes in the learned model, its local bias added, and twenty in sibling models confirm;
 - phase 2's model makes ten passes over all its transitions after each episode, and learns under
   a force disturbance of a tenth of each actuator's half-range;
-- where a held goal needs a steady action of a quarter of the half-range or more (the model says:
-  an arm against gravity), that noise is a dither; GAL-MPC adds LQR feedback and integral action;
+- a held goal needing a quarter of the half-range steadily (the model says: an arm against
+  gravity) learns under a dither; GAL-MPC adds LQR feedback, integral action, a feedback hold;
 - budgets scale with the problem: planner nodes with the held actions a horizon spans, KiPLA
   iterations and phase-2 episodes with the model's input dimension;
 - a controller reset away from its references regulates if the model says it can, else re-plans;
@@ -199,9 +199,9 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
             # A goal held against a steady action (gravity on an arm) is held near a motor's
             # limit: there the dreams must not count the learning noise twice (a push the
             # model never saw is in its errors, and they push again); random action blocks
-            # find the steady feedback only roughly; and a model a little wrong about the
-            # steady action holds it off the goal without integral action.  Upright poles need
-            # none of it.
+            # find the steady feedback only roughly and shake the hold; and a model a little
+            # wrong about the steady action holds it off the goal without integral action.
+            # Upright poles need none of it.
             dither_steady=STEADY_GOAL_FRACTION if held else None,
             # Ten passes over all the model's transitions (phase 1's too: ClosedLoopLearner's
             # ``learned``) after each episode: LWPR's incremental regressions converge slowly
@@ -220,6 +220,7 @@ def derive_settings(plant: Plant, task: Task) -> Settings:
                 goal_feedback=held,
                 goal_feedback_steady=STEADY_GOAL_FRACTION,
                 goal_offset=held,
+                goal_hold=held,
                 horizon_ga=replace(
                     GALMPCConfig().horizon_ga,
                     max_generations=generations * plant.action_dim,
