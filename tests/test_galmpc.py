@@ -625,9 +625,10 @@ _HOLDING = {"goal_feedback": True, "goal_feedback_steady": 0.25, "goal_offset": 
 
 
 def test_goal_hold_acts_on_the_feedback_alone_inside_the_goal_region():
-    """Leant at 0.6 rad: after a horizon inside the goal region the action is the regulator's
-    less the offset, with no generation run, and the hold is stiller than the search's
-    (smaller action steps and angle errors); outside the region the GA searches again."""
+    """Leant at 0.6 rad: inside the goal region the action is the regulator's less the
+    offset, with no generation run, and the hold is stiller than the search's (smaller
+    action steps and angle errors, once a horizon has passed); outside the region the GA
+    searches again."""
     goal = np.array([0.6, 0.0])
     after = GALMPCConfig().horizon_steps + 10
     _, searched, searched_angles = _held(goal, GALMPCConfig(**_HOLDING), steps=200)
