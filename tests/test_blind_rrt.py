@@ -8,6 +8,7 @@ import pytest
 import rompla
 from rompla.learning.model import TrueModel
 from rompla.planning import BlindRRT, BlindRRTConfig, NearestIndex
+from rompla.planning.blind_rrt import ATTEMPTS_PER_NODE
 from rompla.plants.base import Bounds
 from rompla.tasks.task import Task
 
@@ -287,6 +288,23 @@ def test_branches_leaving_the_valid_region_are_dropped():
     # Without a goal, the path ends at the node nearest it.
     nearest = np.argmin(np.linalg.norm(tree.states - [9.0, 9.0], axis=1))
     np.testing.assert_array_equal(result.states[-1], tree.states[nearest])
+
+
+def test_a_tree_that_cannot_grow_stops():
+    """A model whose every prediction is invalid (NaN): no branch leaves the start, and the
+    tree gives up after ``ATTEMPTS_PER_NODE`` expansions per node of its budget instead of
+    trying for ever."""
+    broken = TrueModel(
+        lambda x, u: np.full_like(x, np.nan),
+        state_dim=2,
+        action_dim=2,
+        dt=0.1,
+        periodic=np.zeros(2, bool),
+    )
+    config = BlindRRTConfig(n_candidates=2, max_nodes=20, batch_size=4)
+    plan = BlindRRT(broken, _plane_task(), bounds=_UNIT_SQUARE, config=config, rng=0).plan()
+    assert plan.n_nodes == 1 and plan.actions.shape == (0, 2) and not plan.reached_goal
+    assert plan.iterations == ATTEMPTS_PER_NODE * 20
 
 
 def test_cartpole_nodes_stay_on_the_rail():

@@ -23,7 +23,19 @@ from rompla.plants.base import Bounds, Plant
 from rompla.tasks.task import Task
 from rompla.utils import as_rng, check_finite, uniform, wrap_angles
 
-__all__ = ["BlindRRT", "BlindRRTConfig", "Growth", "PlanResult", "PlannerProgress", "Tree"]
+__all__ = [
+    "ATTEMPTS_PER_NODE",
+    "BlindRRT",
+    "BlindRRTConfig",
+    "Growth",
+    "PlanResult",
+    "PlannerProgress",
+    "Tree",
+]
+
+
+#: Expansions tried per node of the budget before a tree that no longer grows gives up.
+ATTEMPTS_PER_NODE = 10
 
 
 @dataclass(frozen=True)
@@ -283,7 +295,8 @@ class Growth:
     Attributes:
         n: tree size.
         iterations: expansions attempted so far.
-        done: a branch entered the goal region, or the node budget is spent.
+        done: a branch entered the goal region, the node budget is spent, or
+            ``ATTEMPTS_PER_NODE`` expansions per node of the budget were tried.
     """
 
     def __init__(self, planner: BlindRRT, start: np.ndarray) -> None:
@@ -335,7 +348,14 @@ class Growth:
 
     @property
     def done(self) -> bool:
-        return self.goal_node is not None or self.n >= self.planner.config.max_nodes
+        """A branch reached the goal, the node budget is spent, or so many expansions were
+        tried that a tree which can no longer grow (every branch invalid) stops."""
+        budget = self.planner.config.max_nodes
+        return (
+            self.goal_node is not None
+            or self.n >= budget
+            or self.iterations >= ATTEMPTS_PER_NODE * budget
+        )
 
     def grow(self, until: float | None = None) -> Growth:
         """One batch of expansions; with ``until`` (a ``time.perf_counter()`` instant), batches
